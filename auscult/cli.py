@@ -12,7 +12,7 @@ import sys
 import typer
 
 from auscult import __version__
-from auscult.console import err_console
+from formats.console import err_console
 from formats.errors import AuscultError
 
 app = typer.Typer(
@@ -64,18 +64,12 @@ app.add_typer(calibrate_app, name="calibrate")
 def _register_commands() -> None:
     """Add every command. Explicit, so the whole command set is visible in one place.
 
-    Each ``auscult.commands`` module exposes ``register(...)`` taking the typer app(s) it adds to.
+    Each ``auscult.commands`` module (and :mod:`bench.cli`) exposes ``register(...)`` taking the
+    typer app(s) it adds to. They import only typer and light modules at the top: ``auscult
+    --help`` and every ``--help`` must not pay for Open3D, OpenCV or the web app.
     """
     from auscult.commands import (  # noqa: PLC0415
         approve,
-        bench_endeffector,
-        bench_force,
-        bench_format,
-        bench_landing,
-        bench_record,
-        bench_registration,
-        bench_render,
-        bench_rig,
         calibrate,
         demo,
         evaluate,
@@ -87,6 +81,7 @@ def _register_commands() -> None:
         sim,
         sim_session,
     )
+    from bench import cli as bench_cli  # noqa: PLC0415
 
     demo.register(app)
     files.register(app)
@@ -94,14 +89,7 @@ def _register_commands() -> None:
     approve.register(app)
     replay.register(app)
     review.register(app)
-    bench_format.register(bench_app)
-    bench_endeffector.register(bench_app)
-    bench_force.register(bench_app)
-    bench_render.register(bench_app)
-    bench_rig.register(bench_app)
-    bench_record.register(bench_app)
-    bench_registration.register(bench_app)
-    bench_landing.register(bench_app)
+    bench_cli.register(bench_app)
     process.register(app)
     evaluate.register(app)
     calibrate.register(calibrate_app)

@@ -1,7 +1,7 @@
 """The baseline for ``auscult bench registration``: Open3D's documented multiway recipe.
 
 What Open3D's "Multiway registration" tutorial does, given the same views, the same kinematic
-initial poses and the same voxel size as :func:`processing.registration.register_views`:
+initial poses and the same voxel size as :func:`processing.registration.register.register_views`:
 
 * every view deprojected in full, voxel-downsampled, normals estimated (radius 2 voxels, 30
   neighbours), moved to ``base`` with its kinematic pose (the tutorial's clouds start roughly

@@ -28,13 +28,12 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
-import typer
 from rich.table import Table
 
-from auscult.console import console
+from formats.console import console
 from formats.errors import AuscultError
 from rig.mightyzap.config import MightyZapConfig
 from rig.mightyzap.driver import MightyZap
@@ -248,22 +247,15 @@ def _start_simulator(host: str, netft_rate: float, ready: Path) -> subprocess.Po
     return process
 
 
-def register(bench: typer.Typer) -> None:
-    """Add ``endeffector`` to the ``bench`` group."""
-    bench.command("endeffector")(bench_endeffector)
-
-
-def bench_endeffector(
-    runs: Annotated[int, typer.Option(help="Runs; medians are printed.")] = 3,
-    duration: Annotated[float, typer.Option(help="Seconds of F/T streaming per run.")] = 5.0,
-    reads: Annotated[int, typer.Option(help="Servo reads per run.")] = 300,
-    host: Annotated[str, typer.Option(help="Loopback address for the simulator.")] = "127.0.0.9",
-    netft_rate: Annotated[float, typer.Option(help="F/T output rate, Hz.")] = 1000.0,
+def run_endeffector(
+    *,
+    runs: int,
+    duration: float,
+    reads: int,
+    host: str,
+    netft_rate: float,
 ) -> None:
-    """Measure the F/T stream, the servo's read round trip and the simulator's CPU share.
-
-    Example: auscult bench endeffector --runs 3 --duration 5
-    """
+    """What ``auscult bench endeffector`` runs (its options and their help: :mod:`bench.cli`)."""
     if runs < 1 or duration <= 0 or reads < 10:
         raise AuscultError(
             f"need --runs >= 1, --duration > 0, --reads >= 10; got {runs}, {duration}, {reads}"

@@ -23,26 +23,24 @@ import tomllib
 from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
-import typer
 from rich.table import Table
 
-from auscult.console import console, progress_bar
-from auscult.virtual_rig import virtual_rig
-from formats import targets as formats_targets
-from formats.synthetic import write_example_session
-from replay.approval import build_approval, sign, write_approval
-from replay.config import ReplayConfig, SiteConfig
-from replay.errors import ReplayAbortedError
-from replay.force_bench import (
+from bench.force_trials import (
     DynamicTrial,
     ForceBench,
     StaticTrial,
     recover_after_stop,
     run_static_series,
 )
+from formats import targets as formats_targets
+from formats.console import console, progress_bar
+from formats.synthetic import write_example_session
+from replay.approval import build_approval, sign, write_approval
+from replay.config import ReplayConfig, SiteConfig
+from replay.errors import ReplayAbortedError
 from replay.force_loop import SpringForceLoop
 from replay.keys import demo_signing_key
 from replay.monitors import (
@@ -62,6 +60,7 @@ from rig.kinematics import ik_nearest
 from rig.mightyzap.driver import MightyZap
 from rig.netft.driver import NetFTDriver
 from rig.ur.driver import UrRobot
+from simulator.rig_handle import virtual_rig
 
 if TYPE_CHECKING:
     from rig.config import RigConfig
@@ -74,11 +73,6 @@ TARGET_RATE_HZ: Final = 200.0
 TARGET_JITTER_S: Final = 0.002
 RIGID_N_PER_MM: Final = 1e4
 HEART: Final = ("aortic", "pulmonary", "tricuspid", "mitral")
-
-
-def register(bench: typer.Typer) -> None:
-    """Add ``force`` to the ``bench`` group."""
-    bench.command("force")(bench_force)
 
 
 def _verdict(ok: bool) -> str:
@@ -244,20 +238,16 @@ def _exam_session(folder: Path, side: SideChannelClient, sim_config: Path | None
     return folder
 
 
-def bench_force(  # noqa: PLR0917 - typer options
-    trials: Annotated[int, typer.Option("--trials", help="Static trials per force.")] = 12,
-    dynamic: Annotated[int, typer.Option("--dynamic", help="Dynamic trials.")] = 5,
-    site: Annotated[str, typer.Option("--site", help="Where on the patient.")] = "tricuspid",
-    exam: Annotated[bool, typer.Option("--exam/--no-exam", help="Time a 4-site exam.")] = True,
-    dwell_s: Annotated[float, typer.Option("--dwell-s", help="Exam dwell per site.")] = 5.0,
-    sim_config: Annotated[
-        Path | None, typer.Option("--sim-config", help="sim.toml of the virtual rig.")
-    ] = None,
+def run_force(
+    *,
+    trials: int,
+    dynamic: int,
+    site: str,
+    exam: bool,
+    dwell_s: float,
+    sim_config: Path | None,
 ) -> None:
-    """The paper's static and dynamic force tests and a timed four-site exam, on a virtual rig.
-
-    Example: auscult bench force --trials 12
-    """
+    """What ``auscult bench force`` runs (its options and their help: :mod:`bench.cli`)."""
     console.print("starting a virtual rig ...")
     with virtual_rig(sim_config=sim_config) as handle:
         assert handle.virtual is not None

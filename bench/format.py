@@ -18,13 +18,12 @@ from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Final
+from typing import Final
 
 import numpy as np
 import numpy.typing as npt
-import typer
 
-from auscult.console import console
+from formats.console import console
 from formats.errors import AuscultError
 from formats.images import encode_color, encode_depth
 from formats.metadata import ClockAnchor, SessionInfo, SessionKind
@@ -41,24 +40,15 @@ _DISTINCT_FRAMES: Final = 8
 _IN_FLIGHT: Final = 6
 
 
-def register(bench: typer.Typer) -> None:
-    """Add ``format`` to the ``bench`` group."""
-    bench.command("format")(bench_format)
-
-
-def bench_format(
-    pairs: Annotated[int, typer.Option(help="Frame pairs written per run.")] = 300,
-    runs: Annotated[int, typer.Option(help="Runs; medians are printed.")] = 3,
-    threads: Annotated[int, typer.Option(help="Encoder threads (1 or 2).")] = 2,
-    compression: Annotated[Compression, typer.Option(help="Chunk compression.")] = Compression.LZ4,
-    out: Annotated[
-        Path | None, typer.Option(help="Keep the files in this folder (default: a temp dir).")
-    ] = None,
+def run_format(
+    *,
+    pairs: int,
+    runs: int,
+    threads: int,
+    compression: Compression,
+    out: Path | None,
 ) -> None:
-    """Measure sustained write (1024x768 depth + 1280x720 colour) and read throughput.
-
-    Example: auscult bench format --pairs 300 --runs 3
-    """
+    """What ``auscult bench format`` runs (its options and their help: :mod:`bench.cli`)."""
     if not 1 <= threads <= 2:
         raise AuscultError(f"--threads must be 1 or 2 (the rig budget), got {threads}")
     if pairs < 10 or runs < 1:

@@ -35,17 +35,16 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-import typer
 from rich.table import Table
 
-from auscult import __version__
-from auscult.commands import virtual_scans as vs
-from auscult.console import console, progress_bar
+from formats.version import SOFTWARE_VERSION
+from bench import virtual_scans as vs
+from formats.console import console, progress_bar
 from formats.errors import AuscultError
 from formats.sitemap import BodyFrame, builtin_site_map
 from processing.batch import ProcessOptions, process_session
@@ -54,9 +53,9 @@ from processing.landing.run import land
 from processing.landing.stage import LandingOptions, registration_sigma
 from processing.landmarks.detect import LandmarkParams
 from processing.landmarks.model import Detector, LandmarkView
-from processing.registration import register_views
-from processing.registration_params import Mode, RegistrationParams
-from processing.surface import merge_surface
+from processing.registration.params import Mode, RegistrationParams
+from processing.registration.register import register_views
+from processing.registration.surface import merge_surface
 from processing.targets import build_targets
 from rig.scan_poses import scan_poses
 from simulator.bodies import load_mesh_body, make_body
@@ -362,9 +361,9 @@ def process_speed(runs: int) -> dict[str, Any]:
         folder = Path(tmp) / "session"
         generate_session(folder, configure(SimConfig(), body="generated", seed=3), SessionSpec())
         options = ProcessOptions(
-            landing=LandingOptions(site_map=builtin_site_map(), software_version=__version__),
+            landing=LandingOptions(site_map=builtin_site_map(), software_version=SOFTWARE_VERSION),
             force=True,
-            software_version=__version__,
+            software_version=SOFTWARE_VERSION,
         )
         wall, cpu, parts = [], [], []
         for _ in range(runs):
@@ -381,39 +380,20 @@ def process_speed(runs: int) -> dict[str, Any]:
     }
 
 
-def register(bench: typer.Typer) -> None:
-    """Add ``landing`` to the ``bench`` group."""
-    bench.command("landing")(bench_landing)
-
-
-def bench_landing(  # noqa: PLR0917 - typer options
-    seeds: Annotated[
-        int, typer.Option(help="Placements per body set (the paper: 12).", min=1)
-    ] = 12,
-    bodies: Annotated[str, typer.Option(help="Body sets: generated, makehuman.")] = (
-        "generated,makehuman"
-    ),
-    markers: Annotated[
-        str, typer.Option(help="Stickers: dot, cross, ring, none, or mixed (cycling all).")
-    ] = "dot",
-    detectors: Annotated[str, typer.Option(help="blob, template (comma-separated).")] = (
-        "blob,template"
-    ),
-    hand_eye: Annotated[str, typer.Option(help="calibrated, nominal or true.")] = "calibrated",
-    height_mm: Annotated[int, typer.Option(help="Scan height.", min=200, max=400)] = 300,
-    frames_per_pose: Annotated[int, typer.Option(help="Frames per scan pose.", min=1)] = 40,
-    fps: Annotated[float, typer.Option(help="Capture rate of those frames.", min=1.0)] = 8.0,
-    process_runs: Annotated[
-        int, typer.Option(help="Timed runs of auscult process (0: skip).", min=0)
-    ] = 5,
-    out: Annotated[Path, typer.Option(help="Folder for the JSON, Parquet and PNG.")] = Path(
-        "bench-landing"
-    ),
+def run_landing(
+    *,
+    seeds: int,
+    bodies: str,
+    markers: str,
+    detectors: str,
+    hand_eye: str,
+    height_mm: int,
+    frames_per_pose: int,
+    fps: float,
+    process_runs: int,
+    out: Path,
 ) -> None:
-    """The paper's landing experiment (12 placements, per-valve error) and the process time.
-
-    Example: auscult bench landing --seeds 12 --out bench-landing
-    """
+    """What ``auscult bench landing`` runs (its options and their help: :mod:`bench.cli`)."""
     logging.getLogger("processing").setLevel(logging.ERROR)
     sets = [b.strip() for b in bodies.split(",") if b.strip()]
     dets = [Detector(d.strip()) for d in detectors.split(",") if d.strip()]
@@ -424,7 +404,7 @@ def bench_landing(  # noqa: PLR0917 - typer options
     X_cal = None
     if hand_eye == "calibrated":
         # The registration benchmark's routine: the same virtual rig, calibrated the same way.
-        from auscult.commands.bench_registration import calibrate  # noqa: PLC0415
+        from bench.registration import calibrate  # noqa: PLC0415
 
         console.print("calibrating the virtual rig's hand-eye ...", highlight=False)
         X_cal, cal_report = calibrate(15, seed=0, camera_seed=0)

@@ -29,14 +29,13 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
-import typer
 from rich.table import Table
 
-from auscult.commands.bench_endeffector import ProcessCpu
-from auscult.console import console
+from bench.endeffector import ProcessCpu
+from formats.console import console
 from formats.errors import AuscultError
 from formats.reader import SessionReader
 from formats.topics import Topics
@@ -53,11 +52,6 @@ WARM_UP_S: Final = 3.0
 LOOPED_FRAMES: Final = 8
 _CAMERA_THREADS: Final = ("rec-encoder", "rec-camera", "l515-rx", "native")
 """Threads whose work scales with the frame rate (native: librealsense's, mostly)."""
-
-
-def register(bench: typer.Typer) -> None:
-    """Add ``record`` to the ``bench`` group."""
-    bench.command("record")(bench_record)
 
 
 # --------------------------------------------------------------------------- frame server
@@ -362,23 +356,14 @@ def _print(runs: list[_Run], duration_s: float) -> None:
     )
 
 
-def bench_record(
-    duration: Annotated[float, typer.Option(help="Seconds per run.")] = 60.0,
-    runs: Annotated[int, typer.Option(help="Runs (medians are printed).")] = 1,
-    sim_rt_priority: Annotated[
-        int,
-        typer.Option(
-            help="SCHED_FIFO priority of the simulator's tick thread (0: normal scheduling)."
-        ),
-    ] = 10,
-    keep: Annotated[
-        Path | None, typer.Option(help="Keep the recorded sessions in this folder.")
-    ] = None,
+def run_record(
+    *,
+    duration: float,
+    runs: int,
+    sim_rt_priority: int,
+    keep: Path | None,
 ) -> None:
-    """Record ``--duration`` s of every stream on the virtual rig and print the recorder's cost.
-
-    Example: auscult bench record --duration 60
-    """
+    """What ``auscult bench record`` runs (its options and their help: :mod:`bench.cli`)."""
     from simulator.rig_process import VirtualRigProcess  # noqa: PLC0415 - only when benchmarking
 
     workdir = Path(tempfile.mkdtemp(prefix="auscult-bench-record-"))

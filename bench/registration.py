@@ -11,7 +11,7 @@ virtual rig (MakeHuman male by default, L515 noise, breathing), with a camera mo
    pose feedback, ``global`` = without) x hand-eye (``nominal`` CAD, ``calibrated``): per-view
    camera pose error, 3-D error at the four surface targets, cloud-to-surface distance.
 3. **Speed**, side by side in one run: five 1024x768 views registered by ``multiway`` and by
-   Open3D's documented multiway recipe (``processing.baseline_multiway``), same views, same
+   Open3D's documented multiway recipe (``bench.baseline_multiway``), same views, same
    kinematic start, same voxel, alternating, ``--speed-runs`` times each: medians, the ratio,
    and both accuracies.
 
@@ -33,23 +33,22 @@ import statistics
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import typer
 from rich.table import Table
 
-from auscult.commands import virtual_scans as vs
-from auscult.console import console, progress_bar
+from bench import virtual_scans as vs
+from bench.baseline_multiway import baseline_multiway
+from formats.console import console, progress_bar
 from formats.errors import AuscultError
 from formats.geometry import invert, rotation_angle
-from processing.baseline_multiway import baseline_multiway
 from processing.charuco import detect
 from processing.evaluation import Truth, evaluate_registration
 from processing.hand_eye import BoardView, calibrate_hand_eye
-from processing.registration import register_views
-from processing.registration_params import Mode, RegistrationParams
-from processing.surface import merge_surface
+from processing.registration.params import Mode, RegistrationParams
+from processing.registration.register import register_views
+from processing.registration.surface import merge_surface
 
 if TYPE_CHECKING:
     from formats.geometry import Matrix
@@ -131,7 +130,7 @@ class BenchScan:
 
 
 def renderer_scan(shape: object, *, height_mm: int, seed: int, frames: int) -> BenchScan:
-    """A scan rendered straight from the virtual L515 (``auscult.commands.virtual_scans``)."""
+    """A scan rendered straight from the virtual L515 (``bench.virtual_scans``)."""
     rig = vs.make_rig(body=shape, placement_seed=seed, camera_seed=0, noise_seed=seed, error_seed=0)
     caps = vs.scan_captures(
         rig, height_m=height_mm / 1000.0, frames_per_pose=frames, t0_s=7.3 * seed
@@ -158,7 +157,7 @@ def _sim_config(body: str, seed: int) -> Any:
 
 def session_scan(body: str, *, height_mm: int, seed: int, frames: int, work: Path) -> BenchScan:
     """A scan recorded by ``auscult sim session`` and loaded as ``auscult process`` loads it."""
-    from auscult.commands.evaluate import truth_of  # noqa: PLC0415
+    from simulator.ground_truth.evaluation_truth import registration_truth  # noqa: PLC0415
     from processing.session_views import load_scan_session  # noqa: PLC0415
     from simulator.ground_truth import load_ground_truth  # noqa: PLC0415
     from simulator.sample_session import SessionSpec, generate_session  # noqa: PLC0415
@@ -176,7 +175,7 @@ def session_scan(body: str, *, height_mm: int, seed: int, frames: int, work: Pat
         raise AuscultError(f"{d}: the ground truth has no true T_tool0_camera")
     return BenchScan(
         views=session.views,
-        truth=truth_of(gt, d),
+        truth=registration_truth(gt, d),
         X_true=gt.T_tool0_camera,
         X_nominal=session.calibration.T_tool0_camera,
     )
@@ -489,43 +488,19 @@ def plot(summary: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def register(bench: typer.Typer) -> None:
-    """Add ``registration`` to the ``bench`` group."""
-    bench.command("registration")(bench_registration)
-
-
-def bench_registration(  # noqa: PLR0917 - typer options
-    seeds: Annotated[int, typer.Option(help="Placements per height (the paper: 12).", min=1)] = 12,
-    heights_mm: Annotated[
-        str, typer.Option(help="Comma-separated camera heights.")
-    ] = "250,300,350",
-    body: Annotated[
-        str, typer.Option(help="makehuman, generated-male, generated-female or a mesh path.")
-    ] = "makehuman",
-    frames_per_pose: Annotated[
-        int, typer.Option(help="Frames captured per scan pose.", min=1)
-    ] = 10,
-    calibration_poses: Annotated[int, typer.Option(help="Hand-eye routine poses.", min=6)] = 15,
-    speed_runs: Annotated[int, typer.Option(help="Timed runs of each method.", min=1)] = 7,
-    speed_only: Annotated[
-        bool, typer.Option(help="Only the speed comparison (one 300 mm scan, no calibration).")
-    ] = False,
-    source: Annotated[
-        str,
-        typer.Option(
-            help="sessions: record each scan with auscult sim session and load it as auscult "
-            "process does; renderer: render the same scenes straight from the virtual L515 "
-            "(several times faster, no files)."
-        ),
-    ] = "sessions",
-    out: Annotated[Path, typer.Option(help="Folder for the JSON and the PNG.")] = Path(
-        "bench-registration"
-    ),
+def run_registration(
+    *,
+    seeds: int,
+    heights_mm: str,
+    body: str,
+    frames_per_pose: int,
+    calibration_poses: int,
+    speed_runs: int,
+    speed_only: bool,
+    source: str,
+    out: Path,
 ) -> None:
-    """The paper's registration experiment on the virtual rig, and the speed comparison.
-
-    Example: auscult bench registration --seeds 12 --out bench-registration
-    """
+    """What ``auscult bench registration`` runs (its options and their help: :mod:`bench.cli`)."""
     logging.getLogger("processing").setLevel(logging.ERROR)
     if source not in {"sessions", "renderer"}:
         raise AuscultError(f"--source {source!r} must be sessions or renderer")

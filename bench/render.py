@@ -22,15 +22,13 @@ import resource
 import statistics
 import time
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Final
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
-import typer
 from rich.table import Table
 
-from auscult.console import console
+from formats.console import console
 from formats.errors import AuscultError
 from formats.geometry import Matrix, interpolate_transform
 from rig.l515.channel import FrameChannelClient
@@ -55,18 +53,6 @@ SHARED_DATA: Final = Path(
     )
 )
 MAKEHUMAN: Final = SHARED_DATA / "bodies/makehuman"
-
-
-class BodyChoice(StrEnum):
-    """Which scene to render."""
-
-    GENERATED = "generated"
-    MAKEHUMAN = "makehuman"
-
-
-def register(bench: typer.Typer) -> None:
-    """Add ``render`` to the ``bench`` group."""
-    bench.command("render")(bench_render)
 
 
 @dataclass
@@ -108,8 +94,8 @@ def _cpu_jiffies() -> tuple[int, int] | None:
     return sum(values) - idle, sum(values)
 
 
-def _load_scene(body: BodyChoice, seed: int, mesh_path: Path | None) -> _Scene:
-    if mesh_path is not None or body is BodyChoice.MAKEHUMAN:
+def _load_scene(body: str, seed: int, mesh_path: Path | None) -> _Scene:
+    if mesh_path is not None or body == "makehuman":
         import open3d as o3d  # noqa: PLC0415 - only this branch needs it
 
         path = mesh_path or MAKEHUMAN / "mh_male_young.ply"
@@ -138,21 +124,16 @@ def _load_scene(body: BodyChoice, seed: int, mesh_path: Path | None) -> _Scene:
     )
 
 
-def bench_render(
+def run_render(
     *,
-    body: Annotated[BodyChoice, typer.Option(help="Scene: a generated torso or MakeHuman.")] = (
-        BodyChoice.GENERATED
-    ),
-    mesh: Annotated[Path | None, typer.Option(help="Render this PLY mesh instead.")] = None,
-    runs: Annotated[int, typer.Option(help="Render repetitions (median printed).")] = 7,
-    frames: Annotated[int, typer.Option(help="Derived frames timed.")] = 60,
-    channel_s: Annotated[float, typer.Option(help="Seconds of each channel test.")] = 5.0,
-    seed: Annotated[int, typer.Option(help="Body, unit and noise seed.")] = 1,
+    body: str,
+    mesh: Path | None,
+    runs: int,
+    frames: int,
+    channel_s: float,
+    seed: int,
 ) -> None:
-    """Time one render pair, one derived frame, the 30 fps frame channel and a moving camera.
-
-    Example: auscult bench render --runs 7 --channel-s 5
-    """
+    """What ``auscult bench render`` runs (its options and their help: :mod:`bench.cli`)."""
     if runs < 2 or frames < 5 or channel_s < 1.0:
         raise AuscultError(
             f"need --runs >= 2, --frames >= 5, --channel-s >= 1; got {runs}, {frames}, {channel_s}"

@@ -24,14 +24,13 @@ import statistics
 import time
 from dataclasses import dataclass, field
 from pathlib import Path  # noqa: TC003 - typer reads the annotations at run time
-from typing import TYPE_CHECKING, Annotated, Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
-import typer
 from rich.table import Table
 
-from auscult.commands.bench_endeffector import ProcessCpu
-from auscult.console import console
+from bench.endeffector import ProcessCpu
+from formats.console import console
 from formats.errors import AuscultError
 from rig.pacing import LoopStats, RateLoop
 from rig.ur.connection import load_sdk
@@ -192,41 +191,21 @@ SECTIONS: list[BenchSection] = [BenchSection(name="rtde", measure=measure_rtde, 
 
 def all_sections() -> list[BenchSection]:
     """:data:`SECTIONS` and the virtual rig's device sections (``bench_rig_devices``)."""
-    from auscult.commands.bench_rig_devices import DEVICE_SECTIONS  # noqa: PLC0415 - no cycle
+    from bench.rig_devices import DEVICE_SECTIONS  # noqa: PLC0415 - no cycle
 
     return [*SECTIONS, *DEVICE_SECTIONS]
 
 
-def register(bench: typer.Typer) -> None:
-    """Add ``rig`` to the ``bench`` group."""
-    bench.command("rig")(bench_rig)
-
-
-def bench_rig(  # noqa: PLR0917 - typer options
-    runs: Annotated[int, typer.Option(help="Runs; medians are printed.")] = 3,
-    duration: Annotated[float, typer.Option(help="Seconds of streaming per run.")] = 10.0,
-    ur_host: Annotated[
-        str | None,
-        typer.Option(help="Measure the UR controller here instead of starting a simulator."),
-    ] = None,
-    section: Annotated[
-        list[str] | None, typer.Option(help="Only these sections (default: all).")
-    ] = None,
-    sim_rt_priority: Annotated[
-        int,
-        typer.Option(
-            help="SCHED_FIFO priority of the simulator's tick thread (0: normal scheduling)."
-        ),
-    ] = 10,
-    ready_file: Annotated[
-        Path | None,
-        typer.Option(help="Measure this running auscult sim up (its ready file) instead."),
-    ] = None,
+def run_rig(
+    *,
+    runs: int,
+    duration: float,
+    ur_host: str | None,
+    section: list[str] | None,
+    sim_rt_priority: int,
+    ready_file: Path | None,
 ) -> None:
-    """Measure the rig's device links (RTDE rate and jitter, command round trip, CPU).
-
-    Example: auscult bench rig --runs 3 --duration 10
-    """
+    """What ``auscult bench rig`` runs (its options and their help: :mod:`bench.cli`)."""
     if runs < 1 or duration <= 0:
         raise AuscultError(f"need --runs >= 1 and --duration > 0; got {runs}, {duration}")
     sections = all_sections()
@@ -239,7 +218,7 @@ def bench_rig(  # noqa: PLR0917 - typer options
             chosen = list(SECTIONS)  # the device sections need a virtual rig's endpoints
         _run(RigTarget(ur_host=ur_host), chosen, runs, duration)
         return
-    from auscult.commands.bench_rig_devices import run_on_virtual_rig  # noqa: PLC0415
+    from bench.rig_devices import run_on_virtual_rig  # noqa: PLC0415
 
     run_on_virtual_rig(
         lambda target: _run(target, chosen, runs, duration),

@@ -29,9 +29,9 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from auscult.commands.bench_endeffector import ProcessCpu, measure_section, section_rows
-from auscult.commands.bench_rig import BenchSection, RigTarget, Row
-from auscult.console import console
+from bench.endeffector import ProcessCpu, measure_section, section_rows
+from bench.rig import BenchSection, RigTarget, Row
+from formats.console import console
 from formats.errors import AuscultError
 from rig.errors import DeviceError
 from rig.l515.channel import FrameChannelClient

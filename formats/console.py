@@ -1,12 +1,13 @@
-"""Shared rich consoles and the progress bar used by long commands.
+"""The rich consoles and progress bars of the command line and the benchmarks.
 
-Libraries never print; they accept a progress callback. The CLI turns that callback into a bar.
+Libraries never print; they accept a progress callback. The CLI (and ``bench``, which prints its
+measured figures) turns that callback into a bar. Here, below every package, so both can share it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 
 from rich.console import Console
 from rich.progress import (
@@ -43,4 +44,18 @@ def progress_bar(description: str, total: int | None = None) -> Iterator[Progres
         progress.update(task, completed=done, total=total_now)
 
     with progress:
+        yield update
+
+
+@contextmanager
+def lazy_progress_bar(description: str) -> Iterator[ProgressCallback]:
+    """A progress bar that appears on the first update, so early errors print alone."""
+    with ExitStack() as stack:
+        bar: list[ProgressCallback] = []
+
+        def update(done: int, total: int) -> None:
+            if not bar:
+                bar.append(stack.enter_context(progress_bar(description)))
+            bar[0](done, total)
+
         yield update

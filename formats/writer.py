@@ -33,13 +33,13 @@ import logging
 import os
 import threading
 from dataclasses import dataclass, field
-from enum import StrEnum
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, Final, Self
 
 from mcap.writer import CompressionType, Writer
 
 from formats import camera_msgs, stream_msgs
+from formats.compression import Compression
 from formats.errors import FormatError, SessionExistsError
 from formats.geometry import invert
 from formats.images import DEFAULT_JPEG_QUALITY, encode_color, encode_depth
@@ -93,14 +93,6 @@ logger = logging.getLogger(__name__)
 DEFAULT_CHUNK_SIZE: Final = 4 * 1024 * 1024
 """Bytes per chunk before it is compressed and written: about 6 frame pairs, or 0.2 s of a
 30 fps recording, which bounds what a crash can lose."""
-
-
-class Compression(StrEnum):
-    """Chunk compression. lz4 is the default: zstd does not keep up with 30 fps on 2 cores."""
-
-    LZ4 = "lz4"
-    ZSTD = "zstd"
-    NONE = "none"
 
 
 _MCAP_COMPRESSION: Final = {

@@ -1,7 +1,7 @@
 """Processing whole sessions, one or a folder of them in parallel: registration, then landing.
 
 :func:`process_session` is the full ``auscult process SESSION``: it loads the recording once,
-registers it (:func:`processing.stage_registration.register_session`) and places the sites
+registers it (:func:`processing.registration.stage.register_session`) and places the sites
 (:func:`processing.landing.stage.land_session`) from the same loaded views. A session is **up to
 date**, and nothing is rewritten, when its ``processed/targets.json`` was made from the same
 ``session.mcap``, ``registration.json``, ``surface.ply`` and landing parameters and
@@ -39,15 +39,15 @@ from processing.landing.stage import (
     summary_row,
 )
 from processing.progress import ProgressCallback, no_progress
-from processing.registration_params import Mode
-from processing.registration_record import PROCESSED_DIR, REGISTRATION_FILE, read_registration
+from processing.registration.params import Mode
+from processing.registration.record import PROCESSED_DIR, REGISTRATION_FILE, read_registration
+from processing.registration.stage import CalibrationOverride, register_session
 from processing.session_views import SESSION_FILE, load_scan_session, session_file
-from processing.stage_registration import CalibrationOverride, register_session
 
 if TYPE_CHECKING:
     import os
 
-    from processing.registration import RegistrationResult
+    from processing.registration.register import RegistrationResult
 
 logger = logging.getLogger(__name__)
 

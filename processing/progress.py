@@ -1,6 +1,6 @@
 """The progress callback that long processing calls accept.
 
-The same alias as ``auscult.console.ProgressCallback``, defined here because ``processing`` may not
+The same alias as ``formats.console.ProgressCallback``, defined here because ``processing`` may not
 import the CLI package: ``callback(done, total)`` is called as work completes; the CLI draws the
 bar, libraries only report.
 """

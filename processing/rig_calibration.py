@@ -1,10 +1,11 @@
-"""``auscult calibrate hand-eye SESSION``: measure ``T_tool0_camera``, store it in the rig config.
+"""Hand-eye calibration of a session, stored in ``processed/hand_eye.json`` and the rig config.
 
-Thin: load the calibration session's board views (``processing.calibration_views``), solve
-(``processing.hand_eye``), print methods, result, residuals and uncertainty, write
-``SESSION/processed/hand_eye.json``; with ``--rig rig.toml --write`` put the result into the rig
-config's ``[calibration]`` table, which ``auscult record`` writes into new sessions and
-``auscult process --rig`` applies to old ones.
+What ``auscult calibrate hand-eye SESSION`` runs: load the calibration session's board views
+(:mod:`processing.calibration_views`), solve (:mod:`processing.hand_eye`), write
+``SESSION/processed/hand_eye.json`` (:func:`write_hand_eye`); with ``--rig rig.toml --write``
+put the result into the rig config's ``[calibration]`` table (:func:`write_rig_calibration`),
+which ``auscult record`` writes into new sessions and ``auscult process --rig`` applies to old
+ones.
 
 The rig config is edited as text, key by key, so its comments and layout survive: in
 ``[calibration]`` the keys ``T_tool0_camera`` (a UR pose vector), ``source = "hand-eye"``,
@@ -20,28 +21,22 @@ import json
 import math
 import re
 import tomllib
-from pathlib import Path  # noqa: TC003 - typer reads the annotations at run time
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING
 
 import numpy as np
-import typer
-from rich.markup import escape
-from rich.table import Table
 
-from auscult import __version__
-from auscult.commands.process import _progress
-from auscult.console import console, err_console
 from formats.geometry import matrix_to_pose_vector
-from processing.calibration_views import load_calibration_session
 from processing.errors import ProcessingError
-from processing.hand_eye import calibrate_hand_eye, rotvec_deg
-from processing.hand_eye_record import HAND_EYE_FILE, difference, hand_eye_document
-from processing.stage_registration import processed_dir
+from processing.hand_eye_record import HAND_EYE_FILE, hand_eye_document
+from processing.registration.stage import processed_dir
 from processing.staged_files import StagedFiles
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from formats.geometry import Matrix
     from formats.metadata import Calibration
+    from processing.calibration_views import CalibrationSession
     from processing.hand_eye import HandEyeResult
 
 _TABLE = re.compile(r"^\s*\[\s*([A-Za-z0-9_.-]+)\s*\]\s*(#.*)?$")
@@ -149,112 +144,27 @@ def write_rig_calibration(
     tmp.replace(rig)
 
 
-def _print(result: HandEyeResult, recorded: Matrix, poses: int) -> None:
-    methods = Table(title="closed-form methods (cv2.calibrateHandEye)", title_justify="left")
-    for col in ("method", "reprojection px", "from refined mm", "deg"):
-        methods.add_column(col, justify="left" if col == "method" else "right")
-    for m in result.methods:
-        start = " (start)" if m.name == result.initial_method else ""
-        methods.add_row(
-            m.name + start,
-            f"{m.reprojection_rms_px:.3f}",
-            f"{m.translation_from_final_mm:.3f}",
-            f"{m.rotation_from_final_deg:.4f}",
-        )
-    console.print(methods)
-    views = Table(title="views", title_justify="left")
-    for col in ("view", "label", "corners", "own PnP px", "refined px"):
-        views.add_column(col, justify="left" if col == "label" else "right")
-    for v in result.views:
-        views.add_row(
-            str(v.index),
-            escape(v.label),
-            str(v.corners),
-            f"{v.pnp_rms_px:.3f}",
-            f"{v.refined_rms_px:.3f}",
-        )
-    console.print(views)
-    p = matrix_to_pose_vector(result.T_tool0_camera)
-    rv = rotvec_deg(result.T_tool0_camera)
-    d_mm, d_deg = difference(recorded, result.T_tool0_camera)
-    console.print(
-        f"[bold]T_tool0_camera[/] (depth optical frame in tool0) from {len(result.views)} of "
-        f"{poses} poses:\n"
-        f"  position {np.round(p[:3] * 1000.0, 3).tolist()} mm, rotation vector "
-        f"{np.round(rv, 4).tolist()} deg\n"
-        f"  reprojection RMS {result.rms_px:.3f} px\n"
-        f"  1-sigma: Jacobian {np.round(result.sigma_translation_mm, 3).tolist()} mm, "
-        f"{np.round(result.sigma_rotation_deg, 4).tolist()} deg; bootstrap over views "
-        f"{result.bootstrap_translation_mm:.3f} mm, {result.bootstrap_rotation_deg:.4f} deg\n"
-        f"  differs from the session's calibration by {d_mm:.2f} mm, {d_deg:.3f} deg",
-        highlight=False,
+def calibration_notes(result: HandEyeResult, cal_session: CalibrationSession) -> str:
+    """The ``notes`` written into the rig config: where the calibration came from, how good."""
+    sigma = result.bootstrap_translation_mm
+    return (
+        f"auscult calibrate hand-eye {cal_session.info.session_id} "
+        f"(sha256 {cal_session.sha256[:12]}): {len(result.views)} views, "
+        f"{result.rms_px:.2f} px RMS, 1-sigma "
+        f"{sigma if math.isfinite(sigma) else float('nan'):.2f} mm / "
+        f"{result.bootstrap_rotation_deg:.3f} deg"
     )
-    for d in result.dropped:
-        err_console.print(f"[yellow]warning:[/] dropped {escape(d)}", highlight=False)
 
 
-def register(calibrate: typer.Typer) -> None:
-    """Add ``hand-eye`` to the ``calibrate`` group."""
-    calibrate.command("hand-eye")(hand_eye_command)
-
-
-def hand_eye_command(
-    session: Annotated[
-        Path,
-        typer.Argument(help="A calibration session folder (ChArUco board).", show_default=False),
-    ],
-    rig: Annotated[
-        Path | None,
-        typer.Option(help="The rig config to update with --write.", dir_okay=False),
-    ] = None,
-    write: Annotated[
-        bool, typer.Option("--write", help="Write the result into --rig's [calibration].")
-    ] = False,
-    bootstrap: Annotated[
-        int, typer.Option(help="Bootstrap resamples for the uncertainty (0: skip).", min=0)
-    ] = 30,
-) -> None:
-    """Estimate T_tool0_camera from a ChArUco board seen from many robot poses.
-
-    Prints the OpenCV methods compared, the refined result with its residuals and uncertainty;
-    writes SESSION/processed/hand_eye.json. Example:
-    auscult calibrate hand-eye sessions/calib-01 --rig rig.toml --write
-    """
-    if write and rig is None:
-        raise ProcessingError("--write needs --rig rig.toml: the file to write the result into")
-    if rig is not None and not rig.is_file():
-        raise ProcessingError(f"the rig config {rig} does not exist")
-    with _progress("board detection") as bar:
-        cal_session = load_calibration_session(session, progress=bar)
-    for w in cal_session.warnings:
-        err_console.print(f"[yellow]warning:[/] {escape(w)}", highlight=False, soft_wrap=True)
-    with _progress("calibration") as bar:
-        result = calibrate_hand_eye(
-            cal_session.views,
-            cal_session.target,
-            cal_session.camera,
-            bootstrap=bootstrap,
-            progress=bar,
-        )
-    _print(result, cal_session.calibration.T_tool0_camera, cal_session.poses_total)
+def write_hand_eye(
+    result: HandEyeResult, cal_session: CalibrationSession, *, software_version: str
+) -> Path:
+    """Write ``processed/hand_eye.json`` (all-or-nothing); the path written."""
     out = processed_dir(cal_session.path)
     with StagedFiles(out) as staged:
         staged.write_json(
-            HAND_EYE_FILE, hand_eye_document(result, cal_session, software_version=__version__)
+            HAND_EYE_FILE,
+            hand_eye_document(result, cal_session, software_version=software_version),
         )
         staged.commit()
-    console.print(f"wrote {out / HAND_EYE_FILE}", highlight=False)
-    if write and rig is not None:
-        sigma = result.bootstrap_translation_mm
-        notes = (
-            f"auscult calibrate hand-eye {cal_session.info.session_id} "
-            f"(sha256 {cal_session.sha256[:12]}): {len(result.views)} views, "
-            f"{result.rms_px:.2f} px RMS, 1-sigma "
-            f"{sigma if math.isfinite(sigma) else float('nan'):.2f} mm / "
-            f"{result.bootstrap_rotation_deg:.3f} deg"
-        )
-        write_rig_calibration(rig, result, notes=notes, fallback=cal_session.calibration)
-        console.print(
-            f"updated \\[calibration] in {escape(str(rig))} (previous version: {rig.name}.bak)",
-            highlight=False,
-        )
+    return out / HAND_EYE_FILE

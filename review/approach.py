@@ -20,9 +20,9 @@ from replay.sites import SiteTarget
 from rig.scan_poses import HOME_Q_REFERENCE
 
 if TYPE_CHECKING:
-    from auscult.review.plan import ReviewPlan
     from replay.config import ReplayConfig
     from replay.surface import Surface
+    from review.plan import ReviewPlan
     from rig.config import RigConfig
 
 

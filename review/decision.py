@@ -5,12 +5,12 @@
 1. **Staleness.** The page sends what it showed: the plan version and the SHA-256 of the
    session and targets it was loaded with. Any difference from the plan held here, or from the
    files as they are on disk *now*, refuses the decision with a message to reload
-   (:class:`~auscult.review.errors.StaleReviewError`).
-2. **Checks** (approvals only): :meth:`auscult.review.plan.ReviewPlan.problems` - at least one
+   (:class:`~review.errors.StaleReviewError`).
+2. **Checks** (approvals only): :meth:`review.plan.ReviewPlan.problems` - at least one
    site, forces within the rig's limit, every flag acknowledged, every move explained, every
    site on the body's reconstructed surface. Any problem refuses the approval, listing them all.
 3. **Revision.** If a site was moved, the edited targets are written as the next
-   ``processed/targets-r<N>.json`` (:mod:`auscult.review.revision`); the processed output is
+   ``processed/targets-r<N>.json`` (:mod:`review.revision`); the processed output is
    never touched. A rejection writes no revision: it names the targets reviewed and lists the
    edits.
 4. **Approval.** :func:`replay.approval.build_approval` (which hashes the session and the
@@ -34,7 +34,6 @@ from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
-from auscult.review.errors import EditRefusedError, ReviewError, StaleReviewError
 from formats.targets import sha256_file
 from replay.approval import (
     Decision,
@@ -44,14 +43,15 @@ from replay.approval import (
     write_approval,
 )
 from replay.errors import ApprovalError
+from review.errors import EditRefusedError, ReviewError, StaleReviewError
 
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from auscult.review.inputs import ReviewInputs
-    from auscult.review.plan import ReviewPlan
-    from auscult.review.reprojection import BodySurface
     from replay.keys import SigningKey
+    from review.inputs import ReviewInputs
+    from review.plan import ReviewPlan
+    from review.reprojection import BodySurface
 
 logger = logging.getLogger(__name__)
 
@@ -124,7 +124,7 @@ def decide(
     key: SigningKey,
 ) -> DecisionResult:
     """Write the clinician's decision (see the module docstring)."""
-    from auscult.review.revision import write_revision  # noqa: PLC0415 - only on decisions
+    from review.revision import write_revision  # noqa: PLC0415 - only on decisions
 
     clinician = clinician.strip()
     if not clinician:

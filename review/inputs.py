@@ -28,11 +28,11 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 import numpy.typing as npt
 
-from auscult.review.errors import ReviewError
 from formats.errors import AuscultError
 from formats.geometry import check_transform, invert, transform_points
 from formats.reader import SessionReader
 from formats.targets import TargetsDocument, TargetsError, sha256_file, targets_from_dict
+from review.errors import ReviewError
 
 if TYPE_CHECKING:
     from formats.camera import CameraIntrinsics

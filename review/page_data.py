@@ -1,7 +1,7 @@
 """The JSON the page draws: the same document for the live page and the static report.
 
 All geometry is done here, in Python, with the same projections the processing overlays use
-(:meth:`auscult.review.inputs.ColourView.project`): per view the pixel positions of the
+(:meth:`review.inputs.ColourView.project`): per view the pixel positions of the
 landmarks, the nipple line and midline, and every site with its uncertainty circle and normal;
 in 3D (millimetres, ``base``) a thinned surface cloud, and per site its normal and uncertainty
 circle in the tangent plane. The page's script only draws what it is given, so what the browser
@@ -21,9 +21,9 @@ import numpy as np
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from auscult.review.inputs import ColourView, ReviewInputs
-    from auscult.review.plan import ReviewPlan, SiteState
     from formats.geometry import Vector
+    from review.inputs import ColourView, ReviewInputs
+    from review.plan import ReviewPlan, SiteState
 
 NORMAL_LENGTH_M: Final = 0.03
 """Length of the drawn normals (a stethoscope head's height: long enough to see the tilt)."""

@@ -3,7 +3,7 @@
 :class:`ReviewPlan` starts from a targets document, every placed site enabled at
 :data:`DEFAULT_FORCE_N` (``auscult approve``'s default, capped at the rig's limit), and keeps
 the clinician's changes in memory; nothing is written until a decision
-(:mod:`auscult.review.decision`). Every change bumps :attr:`ReviewPlan.version`, which the page
+(:mod:`review.decision`). Every change bumps :attr:`ReviewPlan.version`, which the page
 sends back with its decision, so a decision always concerns the plan the page showed.
 
 :meth:`ReviewPlan.edits` gives the *net* changes (a site dragged away and back is no edit) as
@@ -21,17 +21,17 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from auscult.review.errors import EditRefusedError
 from formats.targets import ReviewCode, ReviewReason
 from processing.landing.sites import LandingParams
 from replay.approval import Edit
+from review.errors import EditRefusedError
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from auscult.review.reprojection import Placement
     from formats.geometry import Vector
     from formats.targets import TargetsDocument, TargetSite
+    from review.reprojection import Placement
 
 DEFAULT_FORCE_N: Final = 5.0
 """Contact force a site starts with (as ``auscult approve --force-n``; the paper used 5 N)."""
@@ -281,7 +281,7 @@ class ReviewPlan:
         """Every reason an approval of the plan as it stands would be refused.
 
         ``off_surface(position)`` says why a position is not on the body's reconstructed
-        surface (:meth:`auscult.review.reprojection.BodySurface.problem`), or ``None``.
+        surface (:meth:`review.reprojection.BodySurface.problem`), or ``None``.
         """
         chosen = self.enabled
         if not chosen:

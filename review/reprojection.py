@@ -30,15 +30,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from auscult.review.errors import EditRefusedError
 from formats.sitemap import BodyFrame, Site, project_sites
 from processing.landing.surface import HeightFieldSurface
+from review.errors import EditRefusedError
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from auscult.review.inputs import ColourView
     from formats.geometry import Vector
+    from review.inputs import ColourView
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -28,12 +28,12 @@ from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
-from auscult.review.errors import ReviewError
 from formats.targets import targets_json
+from review.errors import ReviewError
 
 if TYPE_CHECKING:
-    from auscult.review.plan import ReviewPlan
     from formats.targets import TargetsDocument
+    from review.plan import ReviewPlan
 
 PROCESSED: Final = "processed"
 REVISION_PATTERN: Final = re.compile(r"^targets-r(\d{1,6})\.json$")

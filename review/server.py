@@ -1,13 +1,13 @@
 """The review web app (FastAPI, served by uvicorn on 127.0.0.1 only).
 
-Routes (every one behind :class:`auscult.review.security.Gate`):
+Routes (every one behind :class:`review.security.Gate`):
 
 =========================================  ===================================================
 ``GET /?token=...``                         spend the one-time token, set the cookie, redirect
 ``GET /``                                   the page (reloads the inputs if the files changed)
 ``GET /assets/{name}``                      the page's script and style, plotly.js - a fixed
                                             list of packaged files, never a path from the URL
-``GET /api/state``                          the page document (:mod:`auscult.review.page_data`)
+``GET /api/state``                          the page document (:mod:`review.page_data`)
 ``GET /api/surface``                        the thinned surface cloud for the 3D view
 ``GET /api/views/{i}/image``, ``/overlay``  a view's colour frame, processing's overlay image
 ``POST /api/sites/{name}/move``             drag ``{view, u, v}`` or nudge ``{up_mm, across_mm}``
@@ -15,11 +15,11 @@ Routes (every one behind :class:`auscult.review.security.Gate`):
 ``POST /api/sites/{name}/reset``            undo the site's changes
 ``POST /api/session-reasons/{i}``           ``{acknowledged}``
 ``POST /api/approach``                      compute the approach plan
-``POST /api/decision``                      approve or reject (:mod:`auscult.review.decision`)
+``POST /api/decision``                      approve or reject (:mod:`review.decision`)
 =========================================  ===================================================
 
 Request bodies are validated by strict models that forbid unknown keys; refusals come back as
-``{"error": message}`` with the status of the :class:`~auscult.review.errors.ReviewError`.
+``{"error": message}`` with the status of the :class:`~review.errors.ReviewError`.
 Images are served from memory (the colour frames) or from the file list the review made itself
 (the overlays), so nothing a browser sends becomes a file path.
 """
@@ -37,17 +37,17 @@ from fastapi import FastAPI, Request
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from auscult.review.decision import PageStamp
-from auscult.review.errors import ReviewError
-from auscult.review.page_html import ASSETS, PLOTLY_JS, live_page
-from auscult.review.security import SECURITY_HEADERS, Gate
 from formats.errors import AuscultError
 from replay.approval import Decision
+from review.decision import PageStamp
+from review.errors import ReviewError
+from review.page_html import ASSETS, PLOTLY_JS, live_page
+from review.security import SECURITY_HEADERS, Gate
 
 if TYPE_CHECKING:
     from collections.abc import Awaitable, Callable
 
-    from auscult.review.session import ReviewSession
+    from review.session import ReviewSession
 
 logger = logging.getLogger(__name__)
 

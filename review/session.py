@@ -20,27 +20,27 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from auscult.review.approach import approach_plan
-from auscult.review.decision import DecisionResult, PageStamp, decide
-from auscult.review.errors import EditRefusedError, ReviewError
-from auscult.review.inputs import APPROVAL_FILE, inside_session, load_review_inputs
-from auscult.review.page_data import page_json, surface_json
-from auscult.review.plan import ReviewPlan
-from auscult.review.quality import registration_quality, stream_health
-from auscult.review.reprojection import BodySurface, outward_of
 from formats.errors import AuscultError
 from formats.sitemap import BodyFrame
 from replay.approval import Decision, read_approval, verify_approval
 from replay.keys import demo_key_id, load_trusted_keys
 from replay.surface import Surface
+from review.approach import approach_plan
+from review.decision import DecisionResult, PageStamp, decide
+from review.errors import EditRefusedError, ReviewError
+from review.inputs import APPROVAL_FILE, inside_session, load_review_inputs
+from review.page_data import page_json, surface_json
+from review.plan import ReviewPlan
+from review.quality import registration_quality, stream_health
+from review.reprojection import BodySurface, outward_of
 
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from auscult.review.inputs import ReviewInputs
     from formats.geometry import Vector
     from replay.config import ReplayConfig
     from replay.keys import SigningKey
+    from review.inputs import ReviewInputs
     from rig.config import RigConfig
 
 logger = logging.getLogger(__name__)
@@ -55,7 +55,7 @@ class ReviewSettings:
     session_dir : Path
     targets_path : str or None
         The targets to review (relative to the session); default
-        :func:`auscult.review.inputs.default_targets`.
+        :func:`review.inputs.default_targets`.
     rig : RigConfig
         Limits (``[safety]``) and calibration for the approach plan.
     rig_source : str
@@ -147,7 +147,7 @@ class ReviewSession:
     # --- what the page shows --------------------------------------------------------------
 
     def surface_cloud(self) -> dict[str, Any]:
-        """The 3D view's thinned cloud (:func:`auscult.review.page_data.surface_json`), once."""
+        """The 3D view's thinned cloud (:func:`review.page_data.surface_json`), once."""
         with self._lock:
             if self._surface_cloud is None:
                 self._surface_cloud = surface_json(self.inputs)
@@ -208,7 +208,7 @@ class ReviewSession:
         }
 
     def state(self) -> dict[str, Any]:
-        """The page document (:func:`auscult.review.page_data.page_json`)."""
+        """The page document (:func:`review.page_data.page_json`)."""
         with self._lock:
             key = self.settings.key
             last = self.last_decision
@@ -304,7 +304,7 @@ class ReviewSession:
             self.plan.acknowledge_session(index, acknowledged)
 
     def compute_approach(self) -> dict[str, Any]:
-        """The approach plan of the enabled sites (:mod:`auscult.review.approach`)."""
+        """The approach plan of the enabled sites (:mod:`review.approach`)."""
         with self._lock:
             if self._replay_surface is None:
                 self._replay_surface = Surface(
@@ -320,7 +320,7 @@ class ReviewSession:
     def decide(
         self, *, decision: Decision, clinician: str, note: str, stamp: PageStamp
     ) -> DecisionResult:
-        """Approve or reject (:func:`auscult.review.decision.decide`)."""
+        """Approve or reject (:func:`review.decision.decide`)."""
         key = self.settings.key
         if key is None:
             raise ReviewError("this review is read-only (no signing key was given)")

@@ -1,9 +1,9 @@
 """``auscult review SESSION --static OUT.html``: the review as one read-only file.
 
-The same page document the live page draws (:meth:`auscult.review.session.ReviewSession.state`)
+The same page document the live page draws (:meth:`review.session.ReviewSession.state`)
 with the colour frames and processing's overlays embedded as ``data:`` URIs and the thinned
 surface cloud inline, so the report shows the same views, needs nothing else and fetches
-nothing (:func:`auscult.review.page_html.static_page`). It shows the plan as it stands in the
+nothing (:func:`review.page_html.static_page`). It shows the plan as it stands in the
 files - the targets reviewed and any decision on file - and has no controls.
 """
 
@@ -15,10 +15,10 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from auscult.review.page_html import static_page
+from review.page_html import static_page
 
 if TYPE_CHECKING:
-    from auscult.review.session import ReviewSession
+    from review.session import ReviewSession
 
 
 def _data_uri(data: bytes, media_type: str) -> str:

@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from auscult.commands.key_options import DemoKeyOption, KeyOption, NewKeyOption, signing_key
-from auscult.console import console
+from formats.console import console
 from replay.approval import (
     DEFAULT_TARGETS,
     Decision,

@@ -33,14 +33,14 @@ from auscult.commands.files import export_command
 from auscult.commands.process import process_command
 from auscult.commands.record import record_on
 from auscult.commands.replay import replay_on, show_plan
-from auscult.console import console
-from auscult.virtual_rig import virtual_rig
+from formats.console import console
 from formats.errors import AuscultError
 from formats.export import ExportKind
 from recorder import RecordOptions
 from replay.config import ReplayConfig
 from replay.run import ReplayOptions, virtual_rig_limits
 from replay.sites import load_targets
+from simulator.rig_handle import virtual_rig
 
 PAPER_SITES: tuple[str, ...] = ("aortic", "pulmonary", "tricuspid", "mitral")
 """The four valve sites the paper replays; the demo approves those processing did not flag."""

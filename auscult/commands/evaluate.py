@@ -1,80 +1,27 @@
 """``auscult evaluate SESSION``: accuracy of the processed outputs against the ground truth.
 
 Only simulated sessions (or phantoms with a ``ground_truth.json``) have a truth to compare with.
-Reads ``processed/registration.json`` and ``surface.ply``, the session's views (for which targets
-each view saw) and the ground truth; prints the measures of :mod:`processing.evaluation` and
-writes ``processed/evaluation.json``. Each evaluated stage adds its section to
-:data:`SECTIONS` (the landing stage adds ``landing``).
+The work is :func:`processing.session_evaluation.evaluate_session`; this prints its tables.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path  # noqa: TC003 - typer reads the annotations at run time
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
-import open3d as o3d
 import typer
-from rich.table import Table
 
-from auscult import __version__
-from auscult.commands.evaluate_landing import landing_section
-from auscult.console import console
-from processing.errors import ProcessingError
-from processing.evaluation import (
-    EVALUATION_FILE,
-    PAPER_TARGETS,
-    RegistrationEvaluation,
-    Truth,
-    evaluate_registration,
-    evaluation_document,
-)
-from processing.registration_record import read_registration
-from processing.session_views import load_scan_session
-from processing.stage_registration import processed_dir
-from processing.staged_files import StagedFiles
+from formats.console import console
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
-    from simulator.ground_truth import GroundTruth
-
-
-@dataclass(frozen=True, kw_only=True)
-class EvaluationInput:
-    """What every section's evaluator may use."""
-
-    session: Path
-    processed: Path
-    ground_truth: GroundTruth
-    truth: Truth
+    from processing.evaluation import RegistrationEvaluation
+    from processing.landing.evaluation import LandingEvaluation
 
 
-SECTIONS: dict[str, Callable[[EvaluationInput], dict[str, Any]]] = {}
-"""Section name -> evaluator returning its JSON object (and printing its table)."""
-
-
-def truth_of(gt: GroundTruth, directory: Path) -> Truth:
-    """The processing-side :class:`Truth` of a simulator ground truth."""
-    from simulator.ground_truth import GroundTruthError, load_true_surface  # noqa: PLC0415
-
-    vertices, triangles = None, None
-    if gt.surface is not None:
-        try:
-            vertices, triangles = load_true_surface(gt, directory)
-        except GroundTruthError as err:
-            raise ProcessingError(f"{err}; cloud-to-surface distances need it") from err
-    field = gt.breathing_field() if gt.breathing is not None else None
-    return Truth(
-        T_tool0_camera=gt.T_tool0_camera,
-        targets={s.name: s.position for s in gt.sites},
-        target_normals={s.name: s.normal for s in gt.sites},
-        surface_vertices=vertices,
-        surface_triangles=triangles,
-        displacement=None if field is None else field.displacement,
-    )
+def register(app: typer.Typer) -> None:
+    """Add ``evaluate`` to the root app."""
+    app.command("evaluate")(evaluate_command)
 
 
 def _fmt(x: float, digits: int = 2) -> str:
@@ -83,6 +30,8 @@ def _fmt(x: float, digits: int = 2) -> str:
 
 def print_registration_evaluation(ev: RegistrationEvaluation, mode: str) -> None:
     """Tables of the registration measures."""
+    from rich.table import Table  # noqa: PLC0415 - the CLI starts without rich's tables
+
     views = Table(title=f"camera pose error ({mode})", title_justify="left")
     for col in ("view", "label", "mm", "deg", "kinematic mm", "kinematic deg"):
         views.add_column(col, justify="left" if col == "label" else "right")
@@ -121,36 +70,37 @@ def print_registration_evaluation(ev: RegistrationEvaluation, mode: str) -> None
         console.print(f"note: {note}", highlight=False)
 
 
-def _registration_section(inp: EvaluationInput) -> dict[str, Any]:
-    record = read_registration(inp.processed)
-    session = load_scan_session(inp.session)
-    if record.session_sha256 != session.sha256:
-        raise ProcessingError(
-            f"{inp.processed / 'registration.json'} was made from another session.mcap "
-            "(SHA-256 differs); run auscult process SESSION --stage registration again"
-        )
-    by_index = {v.index: v for v in record.views}
-    views = [v for v in session.views if v.index in by_index]
-    poses = [by_index[v.index].T_base_camera for v in views]
-    kinematic = [by_index[v.index].T_base_camera_kinematic for v in views]
-    surface_points = None
-    if record.surface_file is not None and (inp.processed / record.surface_file).is_file():
-        pcd = o3d.io.read_point_cloud(inp.processed / record.surface_file)
-        surface_points = np.asarray(pcd.points, dtype=np.float64)
-    ev = evaluate_registration(
-        views, poses, inp.truth, kinematic_poses=kinematic, surface_points=surface_points
+def print_landing_evaluation(ev: LandingEvaluation) -> None:
+    """Tables of the site and landmark errors."""
+    from rich.table import Table  # noqa: PLC0415 - the CLI starts without rich's tables
+
+    table = Table(title="landing error against the truth (mm, at rest)", title_justify="left")
+    for col in ("site", "3-D", "tangential", "normal", "up", "across", "95 % radius", "inside"):
+        table.add_column(col, justify="left" if col == "site" else "right")
+    for s in ev.sites:
+        table.add_row(
+            s.name, _fmt(s.error_mm, 1), _fmt(s.tangential_mm, 1), _fmt(s.normal_mm, 1),
+            _fmt(s.up_mm, 1), _fmt(s.across_mm, 1), _fmt(s.uncertainty_95_mm, 1),
+            "yes" if s.covered else "NO",
+        )  # fmt: skip
+    for name in ev.unplaced:
+        table.add_row(name, "-", "-", "-", "-", "-", "-", "unplaced")
+    console.print(table)
+    lm = Table(title="landmark error (mm, true body frame)", title_justify="left")
+    for col in ("landmark", "3-D", "up", "across", "anterior"):
+        lm.add_column(col, justify="left" if col == "landmark" else "right")
+    for e in ev.landmarks:
+        lm.add_row(
+            e.name, _fmt(e.error_mm, 1), _fmt(e.up_mm, 1), _fmt(e.across_mm, 1),
+            _fmt(e.anterior_mm, 1),
+        )  # fmt: skip
+    console.print(lm)
+    console.print(
+        f"mean landing error {_fmt(ev.mean_error_mm, 1)} mm over {len(ev.sites)} sites; "
+        f"95 % radius holds the truth for {_fmt(100 * ev.coverage, 0)} % of them"
+        + ("; the targets need review" if ev.needs_review else ""),
+        highlight=False,
     )
-    print_registration_evaluation(ev, record.mode)
-    return {"mode": record.mode, "targets_used": list(PAPER_TARGETS), **ev.as_dict()}
-
-
-SECTIONS["registration"] = _registration_section
-SECTIONS["landing"] = landing_section
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``evaluate`` to the root app."""
-    app.command("evaluate")(evaluate_command)
 
 
 def evaluate_command(
@@ -163,32 +113,19 @@ def evaluate_command(
 
     Writes SESSION/processed/evaluation.json. Example: auscult evaluate sessions/sim-scan-s3
     """
-    from simulator.ground_truth import GroundTruthError, load_ground_truth  # noqa: PLC0415
+    from formats.version import SOFTWARE_VERSION  # noqa: PLC0415 - heavy imports only here
+    from processing.session_evaluation import evaluate_session  # noqa: PLC0415
+    from simulator.ground_truth import load_ground_truth  # noqa: PLC0415
+    from simulator.ground_truth.evaluation_truth import session_truth  # noqa: PLC0415
 
     directory = session.parent if session.is_file() else session
-    try:
-        gt = load_ground_truth(directory)
-    except GroundTruthError as err:
-        raise ProcessingError(str(err)) from err
-    out = processed_dir(directory)
-    inp = EvaluationInput(
-        session=directory, processed=out, ground_truth=gt, truth=truth_of(gt, directory)
+    gt = load_ground_truth(directory)
+    result = evaluate_session(
+        directory, session_truth(gt, directory), software_version=SOFTWARE_VERSION
     )
-    sections: dict[str, dict[str, Any]] = {}
-    for name, run in SECTIONS.items():
-        if name == "registration":
-            sections[name] = run(inp)  # every later stage builds on it: its absence is an error
-            continue
-        try:
-            sections[name] = run(inp)
-        except ProcessingError as err:  # that stage has not been run (yet): say so, go on
-            console.print(f"{name}: skipped ({err})", highlight=False)
-            sections[name] = {"skipped": str(err)}
-    record = read_registration(out)
-    doc = evaluation_document(
-        sections, session_sha256=record.session_sha256, software_version=__version__
-    )
-    with StagedFiles(out) as staged:
-        staged.write_json(EVALUATION_FILE, doc)
-        staged.commit()
-    console.print(f"wrote {out / EVALUATION_FILE}", highlight=False)
+    print_registration_evaluation(result.registration, result.mode)
+    if result.landing is not None:
+        print_landing_evaluation(result.landing)
+    else:
+        console.print(f"landing: skipped ({result.landing_skipped})", highlight=False)
+    console.print(f"wrote {result.path}", highlight=False)

@@ -16,7 +16,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from auscult.commands.replay import replay_summary, replay_summary_table
-from auscult.console import ProgressCallback, console, err_console, progress_bar
+from formats.console import ProgressCallback, console, err_console, progress_bar
 from formats.errors import FormatError
 from formats.export import ExportKind, export_session, replay_site_windows
 from formats.inspection import SessionSummary, summarize
@@ -30,19 +30,6 @@ if TYPE_CHECKING:
 
 FileArg = Annotated[Path, typer.Argument(help="A session file (.mcap).", show_default=False)]
 
-
-@contextmanager
-def _progress(description: str) -> Iterator[ProgressCallback]:
-    """A progress bar that appears on the first update, so early errors print alone."""
-    with ExitStack() as stack:
-        bar: list[ProgressCallback] = []
-
-        def update(done: int, total: int) -> None:
-            if not bar:
-                bar.append(stack.enter_context(progress_bar(description)))
-            bar[0](done, total)
-
-        yield update
 
 
 def register(app: typer.Typer) -> None:
@@ -115,7 +102,7 @@ def validate_command(file: FileArg) -> None:
 
     Example: auscult validate sessions/S012/session.mcap
     """
-    with _progress("validating") as progress:
+    with lazy_progress_bar("validating") as progress:
         problems = validate_session(file, progress=progress)
     if len(problems) == 1 and problems[0].check == "open":
         raise FormatError(problems[0].message)
@@ -146,7 +133,7 @@ def export_command(
     """
     if by_site and to is not ExportKind.WAV:
         raise FormatError("--by-site applies to --to wav only")
-    with SessionReader(file, strict=False) as reader, _progress(f"export {to}") as progress:
+    with SessionReader(file, strict=False) as reader, lazy_progress_bar(f"export {to}") as progress:
         if to is ExportKind.WAV and reader.info is not None and reader.info.kind == "replay":
             by_site = True  # a replay log's audio is the sites' dwells: one WAV per site
         windows = replay_site_windows(reader.events()) if by_site else None
@@ -169,7 +156,7 @@ def import_command(
     Example: auscult import capture.bag --out capture.mcap
     """
     target = recording.with_suffix(".mcap") if out is None else out
-    with _progress("import") as progress:
+    with lazy_progress_bar("import") as progress:
         report = import_realsense_bag(recording, target, progress=progress)
     console.print(
         f"wrote {report.output}: {report.depth_frames} depth + {report.color_frames} colour "
@@ -188,7 +175,7 @@ def recover_command(
 
     The input is never modified. Example: auscult recover sessions/S012/session.mcap
     """
-    with _progress("recover") as progress:
+    with lazy_progress_bar("recover") as progress:
         report = recover(file, out, progress=progress)
     console.print(
         f"wrote {report.output}: {report.messages} messages in {report.chunks_kept} chunk(s); "

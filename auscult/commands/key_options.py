@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from auscult.console import err_console
+from formats.console import err_console
 
 if TYPE_CHECKING:
     from replay.keys import SigningKey

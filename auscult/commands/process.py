@@ -25,20 +25,20 @@ from auscult.commands.process_landing import (
     run_folder,
     run_landing_stage,
 )
-from auscult.console import ProgressCallback, console, err_console, progress_bar
+from formats.console import ProgressCallback, console, err_console, progress_bar
 from formats.errors import AuscultError
 from processing.batch import ProcessOptions
 from processing.errors import ProcessingError
 from processing.landmarks.model import Detector
-from processing.registration_params import Mode
-from processing.registration_record import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
-from processing.stage_registration import CalibrationOverride, processed_dir, register_session
+from processing.registration.params import Mode
+from processing.registration.record import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
+from processing.registration.stage import CalibrationOverride, processed_dir, register_session
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
 
     from processing.landing.stage import LandingOptions
-    from processing.registration import RegistrationResult
+    from processing.registration.register import RegistrationResult
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,19 +56,6 @@ class StageOptions:
 STAGES: dict[str, Callable[[StageOptions], None]] = {}
 """Stage name -> runner, in processing order (filled below; later stages append themselves)."""
 
-
-@contextmanager
-def _progress(description: str) -> Iterator[ProgressCallback]:
-    """A progress bar that appears on the first update, so early errors print alone."""
-    with ExitStack() as stack:
-        bar: list[ProgressCallback] = []
-
-        def update(done: int, total: int) -> None:
-            if not bar:
-                bar.append(stack.enter_context(progress_bar(description)))
-            bar[0](done, total)
-
-        yield update
 
 
 def rig_calibration(rig: Path) -> CalibrationOverride:
@@ -138,7 +125,7 @@ def print_registration(result: RegistrationResult, out_dir: Path) -> None:
 
 
 def _run_registration(options: StageOptions) -> None:
-    with _progress("registration") as bar:
+    with lazy_progress_bar("registration") as bar:
         result = register_session(
             options.session,
             options.mode,

@@ -14,7 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from auscult import __version__
-from auscult.console import console, err_console, progress_bar
+from formats.console import console, err_console, progress_bar
 from formats.sitemap import SiteMap, resolve_site_map
 from processing.batch import (
     SUMMARY_FILE,
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from processing.landmarks.model import Detector
-    from processing.registration import RegistrationResult
+    from processing.registration.register import RegistrationResult
 
 
 def select_sites(site_map: SiteMap, sites: str | None) -> SiteMap:

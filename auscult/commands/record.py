@@ -1,7 +1,7 @@
 """``auscult record``: a scan session on the rig (or ``--rig sim``), with a live health table.
 
 Thin: parses the options into a ``recorder.RecordOptions``, opens the rig
-(``auscult.virtual_rig.open_rig``: ``sim`` starts a virtual rig for the run), calls
+(``simulator.rig_handle.open_rig``: ``sim`` starts a virtual rig for the run), calls
 ``recorder.record_session`` and draws its status callbacks as a live table (per-stream rate
 against nominal, received, dropped, device-missed, queue depth, lost). SIGTERM stops the
 recording like Ctrl-C: the robot brakes and the file is finished.
@@ -21,10 +21,10 @@ from rich.live import Live
 from rich.markup import escape
 from rich.table import Table
 
-from auscult.console import console, err_console
-from auscult.virtual_rig import RigHandle, open_rig, write_virtual_ground_truth
+from formats.console import console, err_console
 from formats.errors import AuscultError
 from recorder import Device, LossPolicy, RecordOptions, RecordStatus, record_session
+from simulator.rig_handle import RigHandle, open_rig, write_virtual_ground_truth
 
 if TYPE_CHECKING:
     from collections.abc import Iterator

@@ -16,8 +16,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.table import Table
 
-from auscult.console import console, err_console, progress_bar
-from auscult.virtual_rig import SIM, virtual_rig
+from formats.console import console, err_console, progress_bar
 from formats.errors import FormatError
 from formats.metadata import SessionKind
 from formats.reader import SessionReader
@@ -42,6 +41,7 @@ from replay.surface import load_surface
 from rig.config import RigConfig
 from rig.scan_poses import HOME_Q_REFERENCE
 from rig.ur.config import UrConfig
+from simulator.rig_handle import SIM, virtual_rig
 
 if TYPE_CHECKING:
     from replay.plan import ReplayPlan

@@ -1,7 +1,7 @@
 """``auscult review``: the clinician's review page for a processed session.
 
 Thin: loads the rig's limits and the signing key exactly as ``auscult approve`` does, builds
-the :class:`auscult.review.session.ReviewSession` and either serves it on 127.0.0.1 (printing
+the :class:`review.session.ReviewSession` and either serves it on 127.0.0.1 (printing
 the one-time URL; nothing is opened or contacted on the network) or writes the read-only
 report with ``--static``.
 """
@@ -14,7 +14,7 @@ from typing import Annotated
 import typer
 
 from auscult.commands.key_options import DemoKeyOption, KeyOption, NewKeyOption, signing_key
-from auscult.console import console, err_console
+from formats.console import console, err_console
 
 
 def register(app: typer.Typer) -> None:
@@ -60,8 +60,8 @@ def review_command(  # noqa: PLR0917 - typer options
 
     Example: auscult review sessions/S012 --clinician "Dr Sato" --rig rig.toml
     """
-    from auscult.review.session import ReviewSession, ReviewSettings  # noqa: PLC0415
     from replay.config import ReplayConfig  # noqa: PLC0415
+    from review.session import ReviewSession, ReviewSettings  # noqa: PLC0415
     from rig.config import RigConfig  # noqa: PLC0415
     from rig.ur.config import UrConfig  # noqa: PLC0415
 
@@ -83,12 +83,12 @@ def review_command(  # noqa: PLR0917 - typer options
     err_console.print(f"loading {session} ...")
     review = ReviewSession(settings)
     if static is not None:
-        from auscult.review.static_report import write_report  # noqa: PLC0415
+        from review.static_report import write_report  # noqa: PLC0415
 
         written = write_report(review, static)
         console.print(f"wrote the read-only review report {written}")
         return
-    from auscult.review.server import ReviewServer  # noqa: PLC0415
+    from review.server import ReviewServer  # noqa: PLC0415
 
     server = ReviewServer(review, port=port)
     console.print(

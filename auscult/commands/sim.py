@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from auscult.console import console, err_console
+from formats.console import console, err_console
 from simulator.config import SimConfig
 
 

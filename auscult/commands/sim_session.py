@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Final
 import typer
 from rich.table import Table
 
-from auscult.console import console, err_console, progress_bar
+from formats.console import console, err_console, progress_bar
 from simulator.config import SimConfig
 from simulator.errors import SimulationError
 

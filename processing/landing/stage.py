@@ -48,7 +48,7 @@ from processing.landmarks.detect import WORKERS, LandmarkParams
 from processing.landmarks.model import Detector, LandmarkView
 from processing.overlays import draw_overlay, overlay_name, write_png
 from processing.progress import ProgressCallback, no_progress
-from processing.registration_record import (
+from processing.registration.record import (
     PROCESSED_DIR,
     REGISTRATION_FILE,
     SURFACE_FILE,

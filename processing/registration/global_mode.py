@@ -14,15 +14,15 @@ import numpy as np
 
 from formats.geometry import invert
 from processing.errors import ProcessingError
-from processing.global_registration import feature_cloud, fgr_pair
-from processing.overlap import overlap_fraction
-from processing.pairwise import PairEdge, icp_pair
-from processing.pose_graph import GraphResult, GraphSettings, optimise
-from processing.registration_run import icp_settings
+from processing.registration.fgr import feature_cloud, fgr_pair
+from processing.registration.overlap import overlap_fraction
+from processing.registration.pairwise import PairEdge, icp_pair
+from processing.registration.pose_graph import GraphResult, GraphSettings, optimise
+from processing.registration.steps import icp_settings
 
 if TYPE_CHECKING:
     from formats.geometry import Matrix
-    from processing.registration_run import RegistrationRun
+    from processing.registration.steps import RegistrationRun
 
 
 def _spanning_poses(

@@ -4,7 +4,7 @@ A view pair is worth an ICP edge only if the two cameras saw the same surface. W
 guess that is cheap to test without correspondences: project a sample of one view's points into
 the other camera and count those that land on a measured pixel at about the depth measured
 there. Pairs below a minimum share get no edge; a view that overlaps nothing cannot be
-registered, which :mod:`processing.registration` reports.
+registered, which :mod:`processing.registration.register` reports.
 """
 
 from __future__ import annotations

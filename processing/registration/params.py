@@ -54,7 +54,7 @@ class RegistrationParams:
     """Smallest residual standard deviation an edge may claim (the sensor's 1 mm at 0.3 m)."""
     correlation_length_m: float = 0.03
     """Residuals closer than this are treated as one sample: breathing and the sensor's
-    systematic errors vary smoothly over centimetres (see ``processing.pairwise``)."""
+    systematic errors vary smoothly over centimetres (see ``processing.registration.pairwise``)."""
     icp_systematic_m: float = 0.0002
     """Error common to a whole overlap when both views show the end of expiration: the L515's
     range bias varies over its field of view by a few tenths of a millimetre."""
@@ -68,7 +68,7 @@ class RegistrationParams:
     prior_sigma_rotation_deg: float = 0.05
     """Trust in each kinematic camera orientation."""
     line_process_chi2: float = 100.0
-    """``mu`` of the line process (see ``processing.pose_graph``)."""
+    """``mu`` of the line process (see ``processing.registration.pose_graph``)."""
     edge_prune_threshold: float = 0.25
     """Open3D's default."""
     min_fitness: float = 0.3

@@ -1,7 +1,8 @@
 """The pose graph of a scan and its robust optimisation (Open3D's line process, Choi et al. 2015).
 
 Nodes are the camera poses ``T_base_camera`` of the views (a node's pose maps its camera frame to
-``base``). Edges are measured relative poses between views (:class:`~processing.pairwise.PairEdge`),
+``base``). Edges are measured relative poses between views
+(:class:`~processing.registration.pairwise.PairEdge`),
 optimised by Open3D's ``global_optimization`` with Levenberg-Marquardt: each *uncertain* edge
 carries a line-process weight ``l = (mu / (mu + r^2))^2``, ``r^2`` its Mahalanobis residual, and
 edges whose weight falls below ``edge_prune_threshold`` are pruned before a second pass.
@@ -31,7 +32,7 @@ from formats.geometry import invert
 
 if TYPE_CHECKING:
     from formats.geometry import Matrix
-    from processing.pairwise import PairEdge
+    from processing.registration.pairwise import PairEdge
 
 FloatArray = npt.NDArray[np.float64]
 _reg = o3d.pipelines.registration

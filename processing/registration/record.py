@@ -24,7 +24,7 @@ from processing.errors import ProcessingError
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from processing.registration import RegistrationResult
+    from processing.registration.register import RegistrationResult
 
 SCHEMA: Final = "auscult-registration"
 SCHEMA_VERSION: Final = (1, 0)

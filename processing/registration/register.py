@@ -1,14 +1,16 @@
 """Multi-way registration of scan views with robot pose feedback (paper §II-B), three modes.
 
 ``register_views(views, T_tool0_camera, mode=...)`` returns every view's camera pose in ``base``
-and a report of every edge; :mod:`processing.surface` merges the clouds with those poses.
+and a report of every edge; :mod:`processing.registration.surface` merges the clouds with those
+poses.
 
 * ``kinematic``: ``T_base_camera = T_base_tool0 @ T_tool0_camera`` (Eq. 1); the edges are only
   measured (fitness, point-to-plane RMSE under the chain's poses).
 * ``multiway``: the chain is the initial guess. Only view pairs that overlap under the guess get
   an edge; each is one point-to-plane ICP level started from the guess with a tight gate
-  (:mod:`processing.pairwise`); the pose graph keeps every view tied to its kinematic pose by a
-  prior and weighs loop edges by the line process (:mod:`processing.pose_graph`).
+  (:mod:`processing.registration.pairwise`); the pose graph keeps every view tied to its
+  kinematic pose by a prior and weighs loop edges by the line process
+  (:mod:`processing.registration.pose_graph`).
 * ``global``: no pose feedback. FPFH + FGR between every pair, ICP refinement, a pose graph with
   consecutive views as odometry and the rest as loop closures, as in Open3D's multiway recipe;
   the middle view is placed at its kinematic pose so the result is in ``base``.
@@ -28,12 +30,17 @@ import numpy as np
 
 from formats.geometry import check_transform, invert
 from processing.errors import ProcessingError
-from processing.pose_graph import GraphResult, GraphSettings, optimise, prior_information
 from processing.progress import ProgressCallback, no_progress
-from processing.registration_global import register_global
-from processing.registration_params import Mode, RegistrationParams
-from processing.registration_result import EdgeReport, RegistrationResult, ViewPose
-from processing.registration_run import (
+from processing.registration.global_mode import register_global
+from processing.registration.params import Mode, RegistrationParams
+from processing.registration.pose_graph import (
+    GraphResult,
+    GraphSettings,
+    optimise,
+    prior_information,
+)
+from processing.registration.result import EdgeReport, RegistrationResult, ViewPose
+from processing.registration.steps import (
     RegistrationRun,
     check_connected,
     measured_edges,
@@ -45,7 +52,7 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from formats.geometry import Matrix
-    from processing.pairwise import PairEdge
+    from processing.registration.pairwise import PairEdge
     from processing.views import ScanView
 
 logger = logging.getLogger(__name__)

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from formats.geometry import Matrix
-    from processing.registration_params import Mode, RegistrationParams
+    from processing.registration.params import Mode, RegistrationParams
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

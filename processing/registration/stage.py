@@ -1,7 +1,8 @@
 """The registration stage of ``auscult process``: a session folder in, ``processed/`` out.
 
 ``register_session(SESSION)`` loads the scan views (:mod:`processing.session_views`), registers
-them (:mod:`processing.registration`), merges the surface (:mod:`processing.surface`) and writes
+them (:mod:`processing.registration.register`), merges the surface
+(:mod:`processing.registration.surface`) and writes
 ``SESSION/processed/registration.json`` and ``surface.ply`` (and ``surface_mesh.ply`` if asked)
 all-or-nothing (:mod:`processing.staged_files`). The full ``auscult process`` runs this stage
 first; the landing stage reads its outputs.
@@ -17,18 +18,23 @@ from typing import TYPE_CHECKING, Any
 from formats.geometry import check_transform
 from processing.errors import ProcessingError
 from processing.progress import ProgressCallback, no_progress
-from processing.registration import RegistrationResult, register_views
-from processing.registration_params import Mode, RegistrationParams
-from processing.registration_record import (
+from processing.registration.params import Mode, RegistrationParams
+from processing.registration.record import (
     MESH_FILE,
     PROCESSED_DIR,
     REGISTRATION_FILE,
     SURFACE_FILE,
     registration_document,
 )
+from processing.registration.register import RegistrationResult, register_views
+from processing.registration.surface import (
+    merge_surface,
+    surface_mesh,
+    write_mesh_ply,
+    write_surface_ply,
+)
 from processing.session_views import ScanSession, load_scan_session
 from processing.staged_files import StagedFiles
-from processing.surface import merge_surface, surface_mesh, write_mesh_ply, write_surface_ply
 
 if TYPE_CHECKING:
     import os
@@ -113,7 +119,7 @@ def register_session(
     ------
     ProcessingError
         Bad input (see :func:`~processing.session_views.load_scan_session` and
-        :func:`~processing.registration.register_views`); nothing is written then.
+        :func:`~processing.registration.register.register_views`); nothing is written then.
 
     """
     p = params or RegistrationParams()

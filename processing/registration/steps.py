@@ -11,16 +11,16 @@ from scipy.spatial import cKDTree
 from formats.geometry import Matrix, invert, rotation_angle, transform_points
 from processing.clouds import ViewCloud, view_cloud
 from processing.errors import ProcessingError
-from processing.overlap import overlap_fraction
-from processing.pairwise import IcpSettings, PairEdge, alignment, icp_pair
-from processing.registration_result import EdgeReport
+from processing.registration.overlap import overlap_fraction
+from processing.registration.pairwise import IcpSettings, PairEdge, alignment, icp_pair
+from processing.registration.result import EdgeReport
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from processing.pose_graph import GraphResult
     from processing.progress import ProgressCallback
-    from processing.registration_params import Mode, RegistrationParams
+    from processing.registration.params import Mode, RegistrationParams
+    from processing.registration.pose_graph import GraphResult
     from processing.views import ScanView
 
 

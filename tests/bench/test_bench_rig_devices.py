@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from auscult.commands.bench_rig import RigTarget, all_sections
-from auscult.commands.bench_rig_devices import (
+from bench.rig import RigTarget, all_sections
+from bench.rig_devices import (
     camera_rows,
     endeffector_rows,
     measure_camera,

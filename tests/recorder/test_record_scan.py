@@ -236,7 +236,7 @@ def test_camera_pose_at_exposure_matches_the_virtual_camera(scan: Scan) -> None:
 
 
 def test_registration_runs_on_the_recording(scan: Scan) -> None:
-    from processing.stage_registration import processed_dir, register_session
+    from processing.registration.stage import processed_dir, register_session
 
     result = register_session(scan.path.parent)
     assert [v.index for v in result.views] == [0, 1, 2, 3, 4]

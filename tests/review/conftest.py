@@ -18,9 +18,9 @@ from review_support import default_rig
 from typer.testing import CliRunner
 
 from auscult.cli import app
-from auscult.review.session import ReviewSession, ReviewSettings
 from replay.config import ReplayConfig
 from replay.keys import SigningKey, generate_signing_key, trust
+from review.session import ReviewSession, ReviewSettings
 
 if TYPE_CHECKING:
     from collections.abc import Callable

@@ -10,8 +10,8 @@ from rig.config import RigConfig
 from rig.ur.config import UrConfig
 
 if TYPE_CHECKING:
-    from auscult.review.inputs import ColourView
-    from auscult.review.session import ReviewSession
+    from review.inputs import ColourView
+    from review.session import ReviewSession
 
 
 def default_rig() -> RigConfig:

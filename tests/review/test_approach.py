@@ -11,7 +11,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable
     from pathlib import Path
 
-    from auscult.review.session import ReviewSession
+    from review.session import ReviewSession
 
 
 def test_the_approach_plan_covers_the_enabled_sites_as_moved(

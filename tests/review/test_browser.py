@@ -27,19 +27,19 @@ from review_support import table_pixel
 from typer.testing import CliRunner
 
 from auscult.cli import app
-from auscult.review.server import ReviewServer
-from auscult.review.static_report import write_report
 from formats.targets import ReviewCode, ReviewReason, load_targets, sha256_file, write_targets
 from replay.approval import verify_approval
 from replay.keys import load_trusted_keys
+from review.server import ReviewServer
+from review.static_report import write_report
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
 
     from playwright.sync_api import BrowserContext, Page
 
-    from auscult.review.session import ReviewSession
     from replay.keys import SigningKey
+    from review.session import ReviewSession
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [

@@ -11,21 +11,21 @@ import numpy as np
 import pytest
 from review_support import default_rig
 
-from auscult.review.decision import PageStamp
-from auscult.review.errors import EditRefusedError, StaleReviewError
 from formats.targets import ReviewCode, ReviewReason, load_targets, sha256_file, write_targets
 from replay.approval import Decision, verify_approval
 from replay.errors import ApprovalError
 from replay.keys import load_trusted_keys
 from replay.run import ReplayOptions, prepare
 from replay.sites import load_targets as replay_load_targets
+from review.decision import PageStamp
+from review.errors import EditRefusedError, StaleReviewError
 
 if TYPE_CHECKING:
     from collections.abc import Callable
     from pathlib import Path
 
-    from auscult.review.session import ReviewSession
     from replay.keys import SigningKey
+    from review.session import ReviewSession
 
 
 def _stamp(review: ReviewSession) -> PageStamp:

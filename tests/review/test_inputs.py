@@ -8,9 +8,9 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from auscult.review.errors import ReviewError
-from auscult.review.inputs import default_targets, inside_session, load_review_inputs
-from auscult.review.quality import registration_quality, stream_health
+from review.errors import ReviewError
+from review.inputs import default_targets, inside_session, load_review_inputs
+from review.quality import registration_quality, stream_health
 
 if TYPE_CHECKING:
     from pathlib import Path

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from review_support import table_pixel
 
-from auscult.review.errors import EditRefusedError
-from auscult.review.reprojection import MAX_SURFACE_DISTANCE_M
+from review.errors import EditRefusedError
+from review.reprojection import MAX_SURFACE_DISTANCE_M
 
 if TYPE_CHECKING:
-    from auscult.review.inputs import ColourView
-    from auscult.review.reprojection import BodySurface
-    from auscult.review.session import ReviewSession
+    from review.inputs import ColourView
+    from review.reprojection import BodySurface
+    from review.session import ReviewSession
 
 
 def _surface(review: ReviewSession) -> BodySurface:

@@ -9,13 +9,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
-from auscult.review.errors import EditRefusedError
-from auscult.review.plan import DEFAULT_FORCE_N, ReviewPlan
 from formats.targets import ReviewCode, ReviewReason
+from review.errors import EditRefusedError
+from review.plan import DEFAULT_FORCE_N, ReviewPlan
 
 if TYPE_CHECKING:
-    from auscult.review.session import ReviewSession
     from formats.targets import TargetsDocument
+    from review.session import ReviewSession
 
 
 def _on_surface(_position: object) -> None:

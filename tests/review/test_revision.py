@@ -8,16 +8,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from auscult.review.plan import ReviewPlan
-from auscult.review.revision import next_revision_number, write_revision
 from formats.targets import ReviewCode, load_targets
 from replay.sites import load_targets as replay_load_targets
+from review.plan import ReviewPlan
+from review.revision import next_revision_number, write_revision
 
 if TYPE_CHECKING:
     from collections.abc import Callable
     from pathlib import Path
 
-    from auscult.review.session import ReviewSession
+    from review.session import ReviewSession
 
 
 def test_revisions_count_up_and_never_replace_a_file(

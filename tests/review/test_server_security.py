@@ -10,13 +10,13 @@ from typing import TYPE_CHECKING
 import httpx
 import pytest
 
-from auscult.review.server import ReviewServer
+from review.server import ReviewServer
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
     from pathlib import Path
 
-    from auscult.review.session import ReviewSession
+    from review.session import ReviewSession
 
 
 @pytest.fixture

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from auscult.cli import main
-from auscult.virtual_rig import open_rig
 from rig.errors import ConfigError
+from simulator.rig_handle import open_rig
 
 REPO = Path(__file__).resolve().parents[2]
 

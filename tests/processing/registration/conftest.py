@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import pytest
 
-from auscult.commands import virtual_scans as vs
+from bench import virtual_scans as vs
 
 if TYPE_CHECKING:
     from processing.views import ScanView

@@ -3,7 +3,7 @@
 A stand-in for ``auscult sim session`` while its generator lands: the same topics a scan or
 calibration recording holds (camera streams with metadata, camera_info, extrinsics, tf_static,
 500 Hz-like robot streams around each pose, scan events), built from
-:mod:`auscult.commands.virtual_scans` captures, plus ``ground_truth.json`` beside it.
+:mod:`bench.virtual_scans` captures, plus ``ground_truth.json`` beside it.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from rig.config import CAD_CALIBRATION
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from auscult.commands.virtual_scans import Capture, VirtualRig
+    from bench.virtual_scans import Capture, VirtualRig
 
 ROBOT_PERIOD_NS = 10_000_000
 """Robot streams at 100 Hz (the real 500 Hz only makes files bigger; interpolation is the same)."""
@@ -163,7 +163,7 @@ def write_session(
 
 def write_truth(directory: Path, rig: VirtualRig) -> Path:
     """``ground_truth.json`` + the true surface beside the session (true hand-eye included)."""
-    from auscult.commands.virtual_scans import ground_truth
+    from bench.virtual_scans import ground_truth
     from simulator.ground_truth import write_ground_truth
 
     assert rig.placed is not None

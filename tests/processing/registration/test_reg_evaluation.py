@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auscult.commands import virtual_scans as vs
+from bench import virtual_scans as vs
 from formats.geometry import make_transform
 from processing.evaluation import Truth, evaluate_registration
-from processing.surface import merge_surface
+from processing.registration.surface import merge_surface
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ import tomllib
 import numpy as np
 import pytest
 
-from auscult.commands.calibrate import calibration_toml
 from formats.calibration_target import DEFAULT_TARGET, CharucoTarget
 from formats.camera import CameraIntrinsics
 from formats.errors import AuscultError
@@ -15,6 +14,7 @@ from formats.geometry import invert, make_transform, rotation_angle, rotvec_to_m
 from processing.charuco import detect, undistort_pixels
 from processing.errors import ProcessingError
 from processing.hand_eye import BoardView, calibrate_hand_eye
+from processing.rig_calibration import calibration_toml
 from rig.config import CAD_CALIBRATION, calibration_from_toml
 from simulator.l515.raycast import pixel_rays
 

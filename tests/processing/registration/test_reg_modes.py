@@ -10,7 +10,7 @@ import pytest
 
 from formats.geometry import invert, make_transform, rotation_angle
 from processing.errors import ProcessingError
-from processing.registration import register_views
+from processing.registration.register import register_views
 
 
 def _errors(result, scan, X_true) -> np.ndarray:
@@ -59,7 +59,7 @@ def test_breathing_phases_cannot_drag_the_views_off_the_robot(breathing_scan, ca
     X = breathing_scan.rig.T_tool0_camera_true
     assert not any(v.rest_phase_known for v in breathing_scan.views)
     kin = register_views(breathing_scan.views, X, mode="kinematic")
-    with caplog.at_level(logging.INFO, logger="processing.registration"):
+    with caplog.at_level(logging.INFO, logger="processing.registration.register"):
         r = register_views(breathing_scan.views, X)
     e = _errors(r, breathing_scan, X)
     # The views show the chest up to a few mm apart (breathing), yet ICP barely moves them: the

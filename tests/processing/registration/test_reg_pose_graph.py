@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from formats.geometry import invert, make_transform, rotvec_to_matrix
-from processing.pairwise import PairEdge
-from processing.pose_graph import GraphSettings, optimise, prior_information
+from processing.registration.pairwise import PairEdge
+from processing.registration.pose_graph import GraphSettings, optimise, prior_information
 
 
 def _pose(seed: int) -> np.ndarray:

@@ -9,12 +9,12 @@ import open3d as o3d
 import pytest
 from session_builder import write_session
 
-from auscult.commands import virtual_scans as vs
+from bench import virtual_scans as vs
 from formats.metadata import SessionKind
 from processing.errors import ProcessingError
-from processing.registration_record import read_registration
+from processing.registration.record import read_registration
+from processing.registration.stage import processed_dir, register_session
 from processing.session_views import file_sha256, load_scan_session
-from processing.stage_registration import processed_dir, register_session
 from processing.staged_files import StagedFiles
 
 

@@ -4,7 +4,7 @@ import os
 
 import numpy as np
 
-from auscult.commands.bench_endeffector import (
+from bench.endeffector import (
     ProcessCpu,
     measure_netft,
     measure_section,

@@ -1,0 +1,1 @@
+"""Registration: the scan views' camera poses in ``base`` and the merged body surface."""
