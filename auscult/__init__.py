@@ -1,5 +1,4 @@
-"""The ``auscult`` command line: composes the packages into the user's commands."""
+"""The ``auscult`` command line: composes the packages into the user's commands.
 
-from formats.version import SOFTWARE_VERSION
-
-__version__ = SOFTWARE_VERSION
+The version is :func:`formats.version.software_version` (the distribution is ``auscult-rig``).
+"""

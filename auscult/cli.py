@@ -11,9 +11,9 @@ import sys
 
 import typer
 
-from auscult import __version__
 from formats.console import err_console
 from formats.errors import AuscultError
+from formats.version import software_version
 
 app = typer.Typer(
     name="auscult",
@@ -30,7 +30,7 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
-        typer.echo(f"auscult {__version__}")
+        typer.echo(f"auscult {software_version()}")
         raise typer.Exit
 
 

@@ -24,14 +24,14 @@ class BodyChoice(StrEnum):
 
 def register(bench: typer.Typer) -> None:
     """Add every benchmark to the ``bench`` group."""
+    bench.command("format")(bench_format)
     bench.command("endeffector")(bench_endeffector)
     bench.command("force")(bench_force)
-    bench.command("format")(bench_format)
-    bench.command("landing")(bench_landing)
-    bench.command("record")(bench_record)
-    bench.command("registration")(bench_registration)
     bench.command("render")(bench_render)
     bench.command("rig")(bench_rig)
+    bench.command("record")(bench_record)
+    bench.command("registration")(bench_registration)
+    bench.command("landing")(bench_landing)
 
 
 def bench_endeffector(

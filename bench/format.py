@@ -18,7 +18,7 @@ from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 import numpy.typing as npt
@@ -31,7 +31,10 @@ from formats.reader import SessionReader
 from formats.samples import EncodedImage
 from formats.synthetic import body_depth_mm, textured_color
 from formats.topics import COLOR_JPEG_FORMAT, COMPRESSED_DEPTH_FORMAT, Frames
-from formats.writer import Compression, SessionWriter
+from formats.writer import SessionWriter
+
+if TYPE_CHECKING:
+    from formats.compression import Compression
 
 TARGET_PAIRS_PER_S: Final = 45.0
 """1.5x the L515's 30 fps (issue 2)."""

@@ -42,17 +42,18 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from rich.table import Table
 
-from formats.version import SOFTWARE_VERSION
 from bench import virtual_scans as vs
 from formats.console import console, progress_bar
 from formats.errors import AuscultError
 from formats.sitemap import BodyFrame, builtin_site_map
+from formats.version import software_version
 from processing.batch import ProcessOptions, process_session
 from processing.landing.evaluation import evaluate_landing
 from processing.landing.run import land
 from processing.landing.stage import LandingOptions, registration_sigma
 from processing.landmarks.detect import LandmarkParams
-from processing.landmarks.model import Detector, LandmarkView
+from processing.landmarks.detector_kind import Detector
+from processing.landmarks.model import LandmarkView
 from processing.registration.params import Mode, RegistrationParams
 from processing.registration.register import register_views
 from processing.registration.surface import merge_surface
@@ -361,9 +362,11 @@ def process_speed(runs: int) -> dict[str, Any]:
         folder = Path(tmp) / "session"
         generate_session(folder, configure(SimConfig(), body="generated", seed=3), SessionSpec())
         options = ProcessOptions(
-            landing=LandingOptions(site_map=builtin_site_map(), software_version=SOFTWARE_VERSION),
+            landing=LandingOptions(
+                site_map=builtin_site_map(), software_version=software_version()
+            ),
             force=True,
-            software_version=SOFTWARE_VERSION,
+            software_version=software_version(),
         )
         wall, cpu, parts = [], [], []
         for _ in range(runs):

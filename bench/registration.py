@@ -157,9 +157,9 @@ def _sim_config(body: str, seed: int) -> Any:
 
 def session_scan(body: str, *, height_mm: int, seed: int, frames: int, work: Path) -> BenchScan:
     """A scan recorded by ``auscult sim session`` and loaded as ``auscult process`` loads it."""
-    from simulator.ground_truth.evaluation_truth import registration_truth  # noqa: PLC0415
     from processing.session_views import load_scan_session  # noqa: PLC0415
     from simulator.ground_truth import load_ground_truth  # noqa: PLC0415
+    from simulator.ground_truth.evaluation_truth import registration_truth  # noqa: PLC0415
     from simulator.sample_session import SessionSpec, generate_session  # noqa: PLC0415
 
     d = work / f"scan-h{height_mm}-s{seed}"

@@ -20,7 +20,6 @@ import re
 import wave
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -29,6 +28,7 @@ import pyarrow.parquet as pq
 
 from formats.errors import FormatError, MissingDataError, SessionExistsError
 from formats.events import EventKind
+from formats.export_kind import ExportKind
 from formats.geometry import Matrix, matrix_to_quaternion, matrix_to_rotvec
 from formats.images import color_extension, depth_png
 from formats.topics import Topics, TopicSpec
@@ -41,14 +41,6 @@ if TYPE_CHECKING:
     from formats.samples import AudioChunk, Event, WrenchSample
 
 JOINT_AXES = ("position", "velocity", "effort")
-
-
-class ExportKind(StrEnum):
-    """What ``export_session`` writes."""
-
-    PARQUET = "parquet"
-    PNG = "png"
-    WAV = "wav"
 
 
 @dataclass(frozen=True)

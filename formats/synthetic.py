@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from formats.camera import CameraIntrinsics, DepthToColor
+from formats.compression import Compression
 from formats.events import EventKind, scan_pose_detail
 from formats.geometry import make_transform, pose_vector_to_matrix, rotvec_to_matrix
 from formats.images import encode_color, encode_depth
@@ -46,7 +47,7 @@ from formats.samples import (
     WrenchSample,
 )
 from formats.topics import COLOR_JPEG_FORMAT, COMPRESSED_DEPTH_FORMAT, Frames
-from formats.writer import Compression, SessionWriter, calibration_transforms
+from formats.writer import SessionWriter, calibration_transforms
 
 if TYPE_CHECKING:
     import os

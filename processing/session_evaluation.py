@@ -111,7 +111,11 @@ def evaluate_session(
     processed = processed_dir(session)
     mode, registration = _registration(session, processed, truth.registration)
     sections: dict[str, dict[str, Any]] = {
-        "registration": {"mode": mode, "targets_used": list(PAPER_TARGETS), **registration.as_dict()}
+        "registration": {
+            "mode": mode,
+            "targets_used": list(PAPER_TARGETS),
+            **registration.as_dict(),
+        }
     }
     landing: LandingEvaluation | None = None
     skipped: str | None = None

@@ -14,16 +14,7 @@ import typer
 
 from auscult.commands.key_options import DemoKeyOption, KeyOption, NewKeyOption, signing_key
 from formats.console import console
-from replay.approval import (
-    DEFAULT_TARGETS,
-    Decision,
-    build_approval,
-    sign,
-    write_approval,
-)
 from replay.errors import ApprovalError
-from replay.sites import load_targets
-from rig.config import RigConfig, SafetyLimits
 
 SessionArg = Annotated[
     Path, typer.Argument(help="The session folder (holds session.mcap and processed/).")
@@ -77,7 +68,7 @@ def approve_command(  # noqa: PLR0917 - typer options
     ] = None,
     targets: Annotated[
         str, typer.Option("--targets", help="Targets file, relative to the session folder.")
-    ] = DEFAULT_TARGETS,
+    ] = "processed/targets.json",  # = replay.approval.DEFAULT_TARGETS (test_cli_startup.py)
     replace: Annotated[
         bool, typer.Option("--replace", help="Supersede an existing approval (kept beside it).")
     ] = False,
@@ -86,6 +77,18 @@ def approve_command(  # noqa: PLR0917 - typer options
 
     Example: auscult approve sessions/S012 --clinician "Dr Sato" --sites aortic,mitral --force-n 5
     """
+    from replay.approval import (
+        Decision,
+        build_approval,
+        sign,
+        write_approval,
+    )
+    from replay.sites import load_targets
+    from rig.config import (
+        RigConfig,
+        SafetyLimits,
+    )
+
     limits = RigConfig.load(rig).safety if rig is not None else SafetyLimits()
     names = [n.strip() for item in sites or [] for n in item.split(",") if n.strip()]
     document = load_targets(session / targets)

@@ -21,12 +21,12 @@ if TYPE_CHECKING:
 
 
 def _print(result: HandEyeResult, recorded: Matrix, poses: int) -> None:
-    import numpy as np  # noqa: PLC0415 - the CLI starts without numpy
-    from rich.table import Table  # noqa: PLC0415
+    import numpy as np
+    from rich.table import Table
 
-    from formats.geometry import matrix_to_pose_vector  # noqa: PLC0415
-    from processing.hand_eye import rotvec_deg  # noqa: PLC0415
-    from processing.hand_eye_record import difference  # noqa: PLC0415
+    from formats.geometry import matrix_to_pose_vector
+    from processing.hand_eye import rotvec_deg
+    from processing.hand_eye_record import difference
 
     methods = Table(title="closed-form methods (cv2.calibrateHandEye)", title_justify="left")
     for col in ("method", "reprojection px", "from refined mm", "deg"):
@@ -98,10 +98,10 @@ def hand_eye_command(
     writes SESSION/processed/hand_eye.json. Example:
     auscult calibrate hand-eye sessions/calib-01 --rig rig.toml --write
     """
-    from formats.version import SOFTWARE_VERSION  # noqa: PLC0415 - heavy imports only here
-    from processing.calibration_views import load_calibration_session  # noqa: PLC0415
-    from processing.hand_eye import calibrate_hand_eye  # noqa: PLC0415
-    from processing.rig_calibration import (  # noqa: PLC0415
+    from formats.version import software_version
+    from processing.calibration_views import load_calibration_session
+    from processing.hand_eye import calibrate_hand_eye
+    from processing.rig_calibration import (
         calibration_notes,
         write_hand_eye,
         write_rig_calibration,
@@ -124,7 +124,7 @@ def hand_eye_command(
             progress=bar,
         )
     _print(result, cal_session.calibration.T_tool0_camera, cal_session.poses_total)
-    written = write_hand_eye(result, cal_session, software_version=SOFTWARE_VERSION)
+    written = write_hand_eye(result, cal_session, software_version=software_version())
     console.print(f"wrote {written}", highlight=False)
     if write and rig is not None:
         notes = calibration_notes(result, cal_session)

@@ -35,12 +35,7 @@ from auscult.commands.record import record_on
 from auscult.commands.replay import replay_on, show_plan
 from formats.console import console
 from formats.errors import AuscultError
-from formats.export import ExportKind
-from recorder import RecordOptions
-from replay.config import ReplayConfig
-from replay.run import ReplayOptions, virtual_rig_limits
-from replay.sites import load_targets
-from simulator.rig_handle import virtual_rig
+from formats.export_kind import ExportKind
 
 PAPER_SITES: tuple[str, ...] = ("aortic", "pulmonary", "tricuspid", "mitral")
 """The four valve sites the paper replays; the demo approves those processing did not flag."""
@@ -57,6 +52,8 @@ def _step(number: int, total: int, text: str) -> None:
 
 def _approvable(session: Path) -> list[str]:
     """The paper's valve sites that processing placed and did not flag for review."""
+    from replay.sites import load_targets
+
     targets = load_targets(session / "processed" / "targets.json")
     placed = {s.name: s for s in targets.sites}
     names = [n for n in PAPER_SITES if n in placed and not placed[n].needs_review]
@@ -113,6 +110,14 @@ def demo_command(
 
     Takes a few minutes. Example: auscult demo --out demo-output
     """
+    from recorder import RecordOptions
+    from replay.config import ReplayConfig
+    from replay.run import (
+        ReplayOptions,
+        virtual_rig_limits,
+    )
+    from simulator.rig_handle import virtual_rig
+
     t0 = time.monotonic()
     total = 6
     console.print("starting a virtual rig (auscult sim up) for the demo ...")

@@ -30,7 +30,7 @@ def _fmt(x: float, digits: int = 2) -> str:
 
 def print_registration_evaluation(ev: RegistrationEvaluation, mode: str) -> None:
     """Tables of the registration measures."""
-    from rich.table import Table  # noqa: PLC0415 - the CLI starts without rich's tables
+    from rich.table import Table
 
     views = Table(title=f"camera pose error ({mode})", title_justify="left")
     for col in ("view", "label", "mm", "deg", "kinematic mm", "kinematic deg"):
@@ -72,7 +72,7 @@ def print_registration_evaluation(ev: RegistrationEvaluation, mode: str) -> None
 
 def print_landing_evaluation(ev: LandingEvaluation) -> None:
     """Tables of the site and landmark errors."""
-    from rich.table import Table  # noqa: PLC0415 - the CLI starts without rich's tables
+    from rich.table import Table
 
     table = Table(title="landing error against the truth (mm, at rest)", title_justify="left")
     for col in ("site", "3-D", "tangential", "normal", "up", "across", "95 % radius", "inside"):
@@ -113,15 +113,15 @@ def evaluate_command(
 
     Writes SESSION/processed/evaluation.json. Example: auscult evaluate sessions/sim-scan-s3
     """
-    from formats.version import SOFTWARE_VERSION  # noqa: PLC0415 - heavy imports only here
-    from processing.session_evaluation import evaluate_session  # noqa: PLC0415
-    from simulator.ground_truth import load_ground_truth  # noqa: PLC0415
-    from simulator.ground_truth.evaluation_truth import session_truth  # noqa: PLC0415
+    from formats.version import software_version
+    from processing.session_evaluation import evaluate_session
+    from simulator.ground_truth import load_ground_truth
+    from simulator.ground_truth.evaluation_truth import session_truth
 
     directory = session.parent if session.is_file() else session
     gt = load_ground_truth(directory)
     result = evaluate_session(
-        directory, session_truth(gt, directory), software_version=SOFTWARE_VERSION
+        directory, session_truth(gt, directory), software_version=software_version()
     )
     print_registration_evaluation(result.registration, result.mode)
     if result.landing is not None:

@@ -7,7 +7,6 @@ Thin: each parses its options, calls one ``formats`` function and prints the res
 from __future__ import annotations
 
 import json
-from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -16,20 +15,14 @@ from rich.markup import escape
 from rich.table import Table
 
 from auscult.commands.replay import replay_summary, replay_summary_table
-from formats.console import ProgressCallback, console, err_console, progress_bar
+from formats.console import console, err_console, lazy_progress_bar
 from formats.errors import FormatError
-from formats.export import ExportKind, export_session, replay_site_windows
-from formats.inspection import SessionSummary, summarize
-from formats.reader import SessionReader
-from formats.realsense_import import import_realsense_bag
-from formats.recover import recover
-from formats.validation import validate_session
+from formats.export_kind import ExportKind
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from formats.inspection import SessionSummary
 
 FileArg = Annotated[Path, typer.Argument(help="A session file (.mcap).", show_default=False)]
-
 
 
 def register(app: typer.Typer) -> None:
@@ -49,6 +42,8 @@ def inspect_command(
 
     Example: auscult inspect sessions/S012/session.mcap --json
     """
+    from formats.inspection import summarize
+
     summary = summarize(file)
     sites = replay_summary(file)  # per-site figures of a replay log, else None
     if as_json:
@@ -102,6 +97,8 @@ def validate_command(file: FileArg) -> None:
 
     Example: auscult validate sessions/S012/session.mcap
     """
+    from formats.validation import validate_session
+
     with lazy_progress_bar("validating") as progress:
         problems = validate_session(file, progress=progress)
     if len(problems) == 1 and problems[0].check == "open":
@@ -131,6 +128,12 @@ def export_command(
 
     Example: auscult export sessions/S012/session.mcap --to parquet --out S012-tables
     """
+    from formats.export import (
+        export_session,
+        replay_site_windows,
+    )
+    from formats.reader import SessionReader
+
     if by_site and to is not ExportKind.WAV:
         raise FormatError("--by-site applies to --to wav only")
     with SessionReader(file, strict=False) as reader, lazy_progress_bar(f"export {to}") as progress:
@@ -155,6 +158,8 @@ def import_command(
 
     Example: auscult import capture.bag --out capture.mcap
     """
+    from formats.realsense_import import import_realsense_bag
+
     target = recording.with_suffix(".mcap") if out is None else out
     with lazy_progress_bar("import") as progress:
         report = import_realsense_bag(recording, target, progress=progress)
@@ -175,6 +180,8 @@ def recover_command(
 
     The input is never modified. Example: auscult recover sessions/S012/session.mcap
     """
+    from formats.recover import recover
+
     with lazy_progress_bar("recover") as progress:
         report = recover(file, out, progress=progress)
     console.print(

@@ -34,7 +34,7 @@ def signing_key(key: Path | None, *, demo_key: bool, new_key: bool, session: Pat
     A new key is trusted on this computer at once; the message says where its public half must
     go for the rig to accept what it signs. ``session`` is where the key must not live.
     """
-    from replay.keys import (  # noqa: PLC0415 - review imports replay only when it runs
+    from replay.keys import (
         default_key_path,
         default_trusted_dir,
         demo_signing_key,

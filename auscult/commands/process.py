@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path  # noqa: TC003 - typer reads the annotations at run time
 from typing import TYPE_CHECKING, Annotated
@@ -18,27 +17,25 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from auscult import __version__
 from auscult.commands.process_landing import (
     landing_options,
     run_all,
     run_folder,
     run_landing_stage,
 )
-from formats.console import ProgressCallback, console, err_console, progress_bar
+from formats.console import console, err_console, lazy_progress_bar
 from formats.errors import AuscultError
-from processing.batch import ProcessOptions
+from formats.version import software_version
 from processing.errors import ProcessingError
-from processing.landmarks.model import Detector
+from processing.landmarks.detector_kind import Detector
 from processing.registration.params import Mode
-from processing.registration.record import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
-from processing.registration.stage import CalibrationOverride, processed_dir, register_session
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Iterator
+    from collections.abc import Callable
 
     from processing.landing.stage import LandingOptions
     from processing.registration.register import RegistrationResult
+    from processing.registration.stage import CalibrationOverride
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,10 +54,10 @@ STAGES: dict[str, Callable[[StageOptions], None]] = {}
 """Stage name -> runner, in processing order (filled below; later stages append themselves)."""
 
 
-
 def rig_calibration(rig: Path) -> CalibrationOverride:
     """``T_tool0_camera`` from a rig config's ``[calibration]`` table."""
-    from rig.config import calibration_from_toml  # noqa: PLC0415 - only with --rig
+    from processing.registration.stage import CalibrationOverride
+    from rig.config import calibration_from_toml
 
     try:
         doc = tomllib.loads(rig.read_text(encoding="utf-8"))
@@ -84,6 +81,12 @@ def _fmt(x: float, digits: int = 2) -> str:
 
 def print_registration(result: RegistrationResult, out_dir: Path) -> None:
     """The per-view and per-edge tables, warnings and written files."""
+    from processing.registration.record import (
+        MESH_FILE,
+        REGISTRATION_FILE,
+        SURFACE_FILE,
+    )
+
     views = Table(title=f"registration ({result.mode})", title_justify="left")
     for col in ("view", "label", "frames", "points", "vs robot @body mm", "@camera mm", "deg"):
         views.add_column(col, justify="left" if col == "label" else "right")
@@ -125,13 +128,18 @@ def print_registration(result: RegistrationResult, out_dir: Path) -> None:
 
 
 def _run_registration(options: StageOptions) -> None:
+    from processing.registration.stage import (
+        processed_dir,
+        register_session,
+    )
+
     with lazy_progress_bar("registration") as bar:
         result = register_session(
             options.session,
             options.mode,
             calibration=options.calibration,
             mesh=options.mesh,
-            software_version=__version__,
+            software_version=software_version(),
             progress=bar,
         )
     print_registration(result, processed_dir(options.session))
@@ -194,6 +202,8 @@ def process_command(  # noqa: PLR0917 - typer options
     Writes SESSION/processed/registration.json and surface.ply (nothing is written if a stage
     fails). Example: auscult process sessions/S012 --stage registration --mode multiway
     """
+    from processing.batch import ProcessOptions
+
     if stage != "all" and stage not in STAGES:
         raise AuscultError(f"unknown stage {stage!r}; choose one of {['all', *STAGES]}")
     options = StageOptions(
@@ -212,7 +222,7 @@ def process_command(  # noqa: PLR0917 - typer options
             calibration=options.calibration,
             mesh=mesh,
             force=force,
-            software_version=__version__,
+            software_version=software_version(),
         )
         if session.is_dir() and not (session / "session.mcap").is_file():
             run_folder(session, full, jobs=jobs)

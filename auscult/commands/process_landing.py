@@ -13,26 +13,18 @@ from typing import TYPE_CHECKING
 from rich.markup import escape
 from rich.table import Table
 
-from auscult import __version__
 from formats.console import console, err_console, progress_bar
-from formats.sitemap import SiteMap, resolve_site_map
-from processing.batch import (
-    SUMMARY_FILE,
-    ProcessOptions,
-    SessionOutcome,
-    find_sessions,
-    process_folder,
-    process_session,
-    write_summary,
-)
+from formats.version import software_version
 from processing.errors import ProcessingError
-from processing.landing.stage import LandingOptions, LandingStageResult, land_session
 
 if TYPE_CHECKING:
     from collections.abc import Callable
     from pathlib import Path
 
-    from processing.landmarks.model import Detector
+    from formats.sitemap import SiteMap
+    from processing.batch import ProcessOptions, SessionOutcome
+    from processing.landing.stage import LandingOptions, LandingStageResult
+    from processing.landmarks.detector_kind import Detector
     from processing.registration.register import RegistrationResult
 
 
@@ -54,11 +46,14 @@ def landing_options(
     head_hint: bool = True,
 ) -> LandingOptions:
     """The landing stage's options from the command line's values."""
+    from formats.sitemap import resolve_site_map
+    from processing.landing.stage import LandingOptions
+
     return LandingOptions(
         site_map=select_sites(resolve_site_map(site_map), sites),
         detector=detector,
         use_head_hint=head_hint,
-        software_version=__version__,
+        software_version=software_version(),
     )
 
 
@@ -109,6 +104,8 @@ def print_landing(result: LandingStageResult) -> None:
 
 def run_landing_stage(session: Path, options: LandingOptions, *, force: bool) -> None:
     """``--stage landing``: place the sites from the registration already in ``processed/``."""
+    from processing.landing.stage import land_session
+
     with progress_bar("landing") as bar:
         result = land_session(session, options, force=force, progress=bar)
     print_landing(result)
@@ -120,6 +117,8 @@ def run_all(
     print_registration: Callable[[RegistrationResult, Path], None],
 ) -> SessionOutcome:
     """The full ``auscult process SESSION``: registration then landing, loading it once."""
+    from processing.batch import process_session
+
     with progress_bar("processing") as bar:
         outcome = process_session(session, options, progress=bar)
     if outcome.registration is not None:
@@ -138,6 +137,13 @@ def run_all(
 
 def run_folder(folder: Path, options: ProcessOptions, *, jobs: int) -> list[SessionOutcome]:
     """``auscult process FOLDER --jobs N``: every session under ``folder``, then a summary."""
+    from processing.batch import (
+        SUMMARY_FILE,
+        find_sessions,
+        process_folder,
+        write_summary,
+    )
+
     sessions = find_sessions(folder)
     if not sessions:
         raise ProcessingError(

@@ -23,11 +23,12 @@ from rich.table import Table
 
 from formats.console import console, err_console
 from formats.errors import AuscultError
-from recorder import Device, LossPolicy, RecordOptions, RecordStatus, record_session
-from simulator.rig_handle import RigHandle, open_rig, write_virtual_ground_truth
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
+
+    from recorder import Device, LossPolicy, RecordOptions, RecordStatus
+    from simulator.rig_handle import RigHandle
 
 
 def register(app: typer.Typer) -> None:
@@ -46,6 +47,11 @@ def _floats(text: str, what: str, count: int | None = None) -> tuple[float, ...]
 
 
 def _policies(items: list[str]) -> dict[Device, LossPolicy]:
+    from recorder import (
+        Device,
+        LossPolicy,
+    )
+
     out: dict[Device, LossPolicy] = {}
     for item in items:
         name, _, policy = item.partition("=")
@@ -134,6 +140,9 @@ def record_on(handle: RigHandle, options: RecordOptions) -> tuple[Path, str]:
     On a virtual rig its ground truth is written beside the session (``ground_truth.json``), as
     for every simulated session. Ctrl-C finishes the file and exits with status 130.
     """
+    from recorder import record_session
+    from simulator.rig_handle import write_virtual_ground_truth
+
     final: list[RecordStatus] = []
     with (
         _quiet_recorder_log(),
@@ -225,6 +234,9 @@ def record_command(  # noqa: PLR0917 - typer options
 
     Example: auscult record --rig rig.toml --subject S012 --heights-mm 300
     """
+    from recorder import RecordOptions
+    from simulator.rig_handle import open_rig
+
     x, y = _floats(chest_xy, "--chest-xy", 2)
     options = RecordOptions(
         subject_id=subject,

@@ -18,37 +18,21 @@ from rich.table import Table
 
 from formats.console import console, err_console, progress_bar
 from formats.errors import FormatError
-from formats.metadata import SessionKind
-from formats.reader import SessionReader
-from replay.config import ReplayConfig
 from replay.errors import ApprovalError, ReplayError
-from replay.keys import load_trusted_keys
-from replay.plan_figure import plan_figure
-from replay.run import (
-    SURFACE_FILE,
-    PreparedReplay,
-    ReplayOptions,
-    ReplayReport,
-    make_plan,
-    prepare,
-    report_of,
-    run_replay,
-    virtual_rig_limits,
-)
-from replay.sites import load_targets
-from replay.summary import ReplaySummary, summarize_replay
-from replay.surface import load_surface
-from rig.config import RigConfig
-from rig.scan_poses import HOME_Q_REFERENCE
-from rig.ur.config import UrConfig
-from simulator.rig_handle import SIM, virtual_rig
 
 if TYPE_CHECKING:
     from replay.plan import ReplayPlan
+    from replay.run import ReplayOptions, ReplayReport
+    from replay.summary import ReplaySummary
+    from rig.config import RigConfig
 
 
 def replay_summary(file: Path) -> ReplaySummary | None:
     """Per-site figures when ``file`` is a replay log (``auscult inspect`` shows them)."""
+    from formats.metadata import SessionKind
+    from formats.reader import SessionReader
+    from replay.summary import summarize_replay
+
     try:
         with SessionReader(file, strict=False) as reader:
             if reader.info is None or reader.info.kind != SessionKind.REPLAY:
@@ -122,6 +106,17 @@ def show_plan(session: Path, rig: RigConfig, options: ReplayOptions, plot: Path)
 
     An unapproved session is planned at 5 N per site.
     """
+    from replay.plan_figure import plan_figure
+    from replay.run import (
+        SURFACE_FILE,
+        PreparedReplay,
+        make_plan,
+        prepare,
+    )
+    from replay.sites import load_targets
+    from replay.surface import load_surface
+    from rig.scan_poses import HOME_Q_REFERENCE
+
     try:
         prepared = prepare(session, rig, options)
     except ApprovalError as err:
@@ -153,6 +148,11 @@ def replay_on(session: Path, rig: RigConfig, options: ReplayOptions) -> ReplayRe
 
     A replay that aborts prints the sites it finished before the error propagates.
     """
+    from replay.run import (
+        report_of,
+        run_replay,
+    )
+
     with progress_bar("sites") as bar:
         try:
             report = run_replay(session, rig, options=options, progress=bar)
@@ -204,6 +204,19 @@ def replay_command(  # noqa: PLR0917 - typer options
 
     Example: auscult replay sessions/S012 --rig rig.toml   (or --rig sim, --plan-only, --dry-run)
     """
+    from replay.config import ReplayConfig
+    from replay.keys import load_trusted_keys
+    from replay.run import (
+        ReplayOptions,
+        virtual_rig_limits,
+    )
+    from rig.config import RigConfig
+    from rig.ur.config import UrConfig
+    from simulator.rig_handle import (
+        SIM,
+        virtual_rig,
+    )
+
     config = ReplayConfig.load(replay_config) if replay_config is not None else ReplayConfig()
     if dwell_s is not None:
         config = replace(config, site=replace(config.site, dwell_s=dwell_s))

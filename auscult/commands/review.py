@@ -60,10 +60,10 @@ def review_command(  # noqa: PLR0917 - typer options
 
     Example: auscult review sessions/S012 --clinician "Dr Sato" --rig rig.toml
     """
-    from replay.config import ReplayConfig  # noqa: PLC0415
-    from review.session import ReviewSession, ReviewSettings  # noqa: PLC0415
-    from rig.config import RigConfig  # noqa: PLC0415
-    from rig.ur.config import UrConfig  # noqa: PLC0415
+    from replay.config import ReplayConfig
+    from review.session import ReviewSession, ReviewSettings
+    from rig.config import RigConfig
+    from rig.ur.config import UrConfig
 
     rig_config = (
         RigConfig.load(rig) if rig is not None else RigConfig(ur=UrConfig(host="127.0.0.1"))
@@ -83,12 +83,12 @@ def review_command(  # noqa: PLR0917 - typer options
     err_console.print(f"loading {session} ...")
     review = ReviewSession(settings)
     if static is not None:
-        from review.static_report import write_report  # noqa: PLC0415
+        from review.static_report import write_report
 
         written = write_report(review, static)
         console.print(f"wrote the read-only review report {written}")
         return
-    from review.server import ReviewServer  # noqa: PLC0415
+    from review.server import ReviewServer
 
     server = ReviewServer(review, port=port)
     console.print(

@@ -11,7 +11,6 @@ from typing import Annotated
 import typer
 
 from formats.console import console, err_console
-from simulator.config import SimConfig
 
 
 def register(sim: typer.Typer) -> None:
@@ -48,7 +47,8 @@ def sim_up(
 
     Example: auscult sim up --host 127.0.0.2 --ready-file /tmp/rig.json
     """
-    from simulator.up import serve  # noqa: PLC0415 - heavy imports only for this command
+    from simulator.config import SimConfig
+    from simulator.up import serve
 
     sim_config = SimConfig.load(config) if config is not None else SimConfig()
     if host is not None:

@@ -18,7 +18,6 @@ import typer
 from rich.table import Table
 
 from formats.console import console, err_console, progress_bar
-from simulator.config import SimConfig
 from simulator.errors import SimulationError
 
 if TYPE_CHECKING:
@@ -126,7 +125,8 @@ def sim_session(  # noqa: PLR0917 - typer options
 
     Example: auscult sim session --body generated --sex f --seed 3 --out sessions/sim-f3
     """
-    from simulator.sample_session import (  # noqa: PLC0415 - heavy imports only here
+    from simulator.config import SimConfig
+    from simulator.sample_session import (
         SessionSpec,
         configure,
         generate_session,
@@ -181,7 +181,8 @@ def bench_session(
     folder, as `auscult sim session` does; the interpreter's start-up and imports are not
     counted (they are paid once per command).
     """
-    from simulator.sample_session import (  # noqa: PLC0415 - heavy imports only here
+    from simulator.config import SimConfig
+    from simulator.sample_session import (
         SessionSpec,
         configure,
         generate_session,

@@ -45,7 +45,8 @@ from processing.errors import ProcessingError
 from processing.landing.run import LandingOutcome, land
 from processing.landing.sites import LandingParams
 from processing.landmarks.detect import WORKERS, LandmarkParams
-from processing.landmarks.model import Detector, LandmarkView
+from processing.landmarks.detector_kind import Detector
+from processing.landmarks.model import LandmarkView
 from processing.overlays import draw_overlay, overlay_name, write_png
 from processing.progress import ProgressCallback, no_progress
 from processing.registration.record import (

@@ -20,8 +20,9 @@ import numpy as np
 from formats.geometry import transform_points
 from processing.landmarks.blobs import WORK_SCALE, Blob, find_blobs
 from processing.landmarks.darkness import darkness_map
+from processing.landmarks.detector_kind import Detector
 from processing.landmarks.lifting import DepthInColor
-from processing.landmarks.model import Detection, Detector, LandmarkView
+from processing.landmarks.model import Detection, LandmarkView
 from processing.landmarks.template import match_templates
 
 logger = logging.getLogger(__name__)

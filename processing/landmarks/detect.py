@@ -30,10 +30,10 @@ import numpy.typing as npt
 from formats.targets import ReviewCode, ReviewReason
 from processing.errors import ProcessingError
 from processing.landmarks.candidates import CandidateParams, view_detections
+from processing.landmarks.detector_kind import Detector
 from processing.landmarks.fusion import Cluster, FusionParams, cluster_detections, fuse_cluster
 from processing.landmarks.model import (
     Detection,
-    Detector,
     Landmark,
     LandmarkEstimate,
     LandmarkResult,

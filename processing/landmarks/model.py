@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from formats.geometry import Matrix, Vector, check_transform, invert
 from processing.errors import ProcessingError
+from processing.landmarks.detector_kind import Detector
 
 if TYPE_CHECKING:
     from formats.camera import CameraModel
@@ -32,15 +33,6 @@ class Landmark(StrEnum):
     NIPPLE_LEFT = "nipple_left"
     NIPPLE_RIGHT = "nipple_right"
     NAVEL = "navel"
-
-
-class Detector(StrEnum):
-    """How landmark candidates are found in a colour image."""
-
-    BLOB = "blob"
-    """Default: multi-scale dark blobs (local contrast, roundness, size in mm from depth)."""
-    TEMPLATE = "template"
-    """The seed paper's method: multi-scale normalised template matching of a dark disc."""
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

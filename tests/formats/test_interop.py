@@ -17,9 +17,9 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
+from formats.compression import Compression
 from formats.reader import SessionReader
 from formats.synthetic import ExampleContent, write_example_session
-from formats.writer import Compression
 
 JS_DIR = Path(__file__).resolve().parents[1] / "js"
 

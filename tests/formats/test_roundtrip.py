@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from session_asserts import assert_same
 
+from formats.compression import Compression
 from formats.images import decode_color, encode_color, encode_depth
 from formats.reader import SessionReader
 from formats.samples import ColorFrame, SpringSample
@@ -19,7 +20,6 @@ from formats.synthetic import (
     write_example_session,
 )
 from formats.topics import COLOR_JPEG_FORMAT, COMPRESSED_DEPTH_FORMAT, Topics
-from formats.writer import Compression
 
 if TYPE_CHECKING:
     from pathlib import Path

@@ -6,8 +6,9 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
+from processing.landmarks.detector_kind import Detector
 from processing.landmarks.fusion import Cluster, cluster_detections, fuse_cluster
-from processing.landmarks.model import Detection, Detector, Landmark
+from processing.landmarks.model import Detection, Landmark
 from processing.landmarks.selection import select_landmarks
 
 OUT = np.array([0.0, 0.0, 1.0])  # supine patient, cameras above

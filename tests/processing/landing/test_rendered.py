@@ -21,7 +21,8 @@ from formats.sitemap import builtin_site_map
 from formats.targets import ReviewCode, targets_from_dict, targets_to_dict
 from processing.landing.run import land
 from processing.landmarks.detect import LandmarkParams, detect_landmarks
-from processing.landmarks.model import Detector, Landmark, LandmarkView
+from processing.landmarks.detector_kind import Detector
+from processing.landmarks.model import Landmark, LandmarkView
 from processing.overlays import COLOURS, draw_overlay
 from processing.targets import build_targets, landmarks_document
 
