@@ -51,8 +51,9 @@ from replay.monitors import (
     SpringMonitor,
     WatchdogKicker,
 )
+from replay.prepare import ReplayOptions
 from replay.robot_stream import RobotStream
-from replay.run import ReplayOptions, run_replay, virtual_rig_limits
+from replay.run import run_replay, virtual_rig_limits
 from replay.safety import SafetyStop
 from replay.servo_bus import ServoBus
 from rig.daq.driver import DistanceSensor

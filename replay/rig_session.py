@@ -59,7 +59,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from replay.plan import ReplayPlan
-    from replay.run import PreparedReplay, ReplayOptions
+    from replay.prepare import PreparedReplay, ReplayOptions
     from rig.config import RigConfig
 
 

@@ -20,34 +20,28 @@ import logging
 import sys
 import time
 from contextlib import ExitStack
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from formats.events import EventKind
-from replay.approval import DEFAULT_MAX_AGE_S, VerifiedApproval, verify_approval
-from replay.config import ReplayConfig
-from replay.errors import ApprovalError, MonitorTrip, ReplayAbortedError, ReplayError
-from replay.keys import load_trusted_keys
+from replay.errors import MonitorTrip, ReplayAbortedError, ReplayError
 from replay.plan import PlanInputs, ReplayPlan, build_plan
+from replay.prepare import PreparedReplay, ReplayOptions, prepare
 from replay.realtime import demote_threads, promote_threads
 from replay.rig_session import ReplayRig
 from replay.safety import Trip
-from replay.surface import Surface, load_surface
 from rig.errors import DeviceError
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Mapping, Sequence
+    from collections.abc import Callable
     from pathlib import Path
 
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
-
     from formats.geometry import Vector
+    from replay.config import ReplayConfig
     from replay.executor import Executor, SiteResult
-    from replay.sites import SiteTarget
     from rig.config import RigConfig
 
 _log = logging.getLogger(__name__)
-SURFACE_FILE = "processed/surface.ply"
 
 
 VIRTUAL_RIG_STALE_S = 0.4
@@ -74,21 +68,6 @@ def virtual_rig_limits(rig: RigConfig) -> RigConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ReplayOptions:
-    """How to run a replay (everything has a safe default)."""
-
-    config: ReplayConfig = field(default_factory=ReplayConfig)
-    sites: Sequence[str] | None = None
-    """A subset of the approved sites, in visiting order (default: all, in approval order)."""
-    trusted_keys: Mapping[str, Ed25519PublicKey] | None = None
-    """Public keys whose approvals are accepted (default: the trusted keys folder)."""
-    allow_demo_key: bool = False
-    """Accept approvals signed with the demo key: only for the virtual rig."""
-    max_approval_age_s: float | None = DEFAULT_MAX_AGE_S
-    operator: str = ""
-
-
-@dataclass(frozen=True, kw_only=True)
 class ReplayReport:
     """What a replay did."""
 
@@ -105,39 +84,6 @@ class ReplayReport:
     plan: ReplayPlan | None = None
     subject_rms_m: float | None = None
     stop_reaction_s: float | None = None
-
-
-@dataclass(frozen=True, kw_only=True)
-class PreparedReplay:
-    """An approval that verified, the sites to visit with their forces, the scanned surface."""
-
-    approval: VerifiedApproval
-    sites: tuple[tuple[SiteTarget, float], ...]
-    surface: Surface
-
-
-def prepare(session_dir: Path, rig: RigConfig, options: ReplayOptions) -> PreparedReplay:
-    """Layer 1 and the inputs of layer 2: verify the approval, pick the sites, read the surface."""
-    trusted = load_trusted_keys() if options.trusted_keys is None else options.trusted_keys
-    verified = verify_approval(
-        session_dir,
-        trusted=trusted,
-        max_site_force_n=rig.safety.max_site_force_n,
-        allow_demo_key=options.allow_demo_key,
-        max_age_s=options.max_approval_age_s,
-    )
-    approved = {s.name: s.force_n for s in verified.approval.sites}
-    names = list(approved) if options.sites is None else list(options.sites)
-    unknown = [n for n in names if n not in approved]
-    if unknown:
-        raise ApprovalError(
-            f"sites {unknown} are not approved (approved: {', '.join(approved)}); only approved "
-            "sites are replayed"
-        )
-    sites = tuple((verified.targets.site(n), approved[n]) for n in names)
-    return PreparedReplay(
-        approval=verified, sites=sites, surface=load_surface(session_dir / SURFACE_FILE)
-    )
 
 
 def make_plan(

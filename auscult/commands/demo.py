@@ -112,10 +112,8 @@ def demo_command(
     """
     from recorder import RecordOptions
     from replay.config import ReplayConfig
-    from replay.run import (
-        ReplayOptions,
-        virtual_rig_limits,
-    )
+    from replay.prepare import ReplayOptions
+    from replay.run import virtual_rig_limits
     from simulator.rig_handle import virtual_rig
 
     t0 = time.monotonic()

@@ -22,7 +22,8 @@ from replay.errors import ApprovalError, ReplayError
 
 if TYPE_CHECKING:
     from replay.plan import ReplayPlan
-    from replay.run import ReplayOptions, ReplayReport
+    from replay.prepare import ReplayOptions
+    from replay.run import ReplayReport
     from replay.summary import ReplaySummary
     from rig.config import RigConfig
 
@@ -107,12 +108,8 @@ def show_plan(session: Path, rig: RigConfig, options: ReplayOptions, plot: Path)
     An unapproved session is planned at 5 N per site.
     """
     from replay.plan_figure import plan_figure
-    from replay.run import (
-        SURFACE_FILE,
-        PreparedReplay,
-        make_plan,
-        prepare,
-    )
+    from replay.prepare import SURFACE_FILE, PreparedReplay, prepare
+    from replay.run import make_plan
     from replay.sites import load_targets
     from replay.surface import load_surface
     from rig.scan_poses import HOME_Q_REFERENCE
@@ -148,10 +145,7 @@ def replay_on(session: Path, rig: RigConfig, options: ReplayOptions) -> ReplayRe
 
     A replay that aborts prints the sites it finished before the error propagates.
     """
-    from replay.run import (
-        report_of,
-        run_replay,
-    )
+    from replay.run import report_of, run_replay
 
     with progress_bar("sites") as bar:
         try:
@@ -206,10 +200,8 @@ def replay_command(  # noqa: PLR0917 - typer options
     """
     from replay.config import ReplayConfig
     from replay.keys import load_trusted_keys
-    from replay.run import (
-        ReplayOptions,
-        virtual_rig_limits,
-    )
+    from replay.prepare import ReplayOptions
+    from replay.run import virtual_rig_limits
     from rig.config import RigConfig
     from rig.ur.config import UrConfig
     from simulator.rig_handle import (

@@ -15,12 +15,13 @@ import dashboard_client
 import pytest
 from virtual_rig import HOME_Q, power_on, wait_until
 
-from replay.run import ReplayOptions, ReplayReport, report_of, run_replay
+from replay.run import ReplayReport, report_of, run_replay
 from rig.ur.driver import UrRobot
 
 if TYPE_CHECKING:
     from pathlib import Path
 
+    from replay.prepare import ReplayOptions
     from rig.config import RigConfig
     from simulator.rig_process import VirtualRigProcess
 

@@ -26,7 +26,8 @@ from formats.reader import SessionReader
 from formats.validation import validate_session
 from replay.config import PlanConfig, ReplayConfig, SiteConfig
 from replay.errors import ApprovalError, MonitorTrip, PreflightError
-from replay.run import ReplayOptions, run_replay
+from replay.prepare import ReplayOptions
+from replay.run import run_replay
 
 if TYPE_CHECKING:
     from pathlib import Path

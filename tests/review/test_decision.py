@@ -15,7 +15,7 @@ from formats.targets import ReviewCode, ReviewReason, load_targets, sha256_file,
 from replay.approval import Decision, verify_approval
 from replay.errors import ApprovalError
 from replay.keys import load_trusted_keys
-from replay.run import ReplayOptions, prepare
+from replay.prepare import ReplayOptions, prepare
 from replay.sites import load_targets as replay_load_targets
 from review.decision import PageStamp
 from review.errors import EditRefusedError, StaleReviewError
