@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 from bench.endeffector import ProcessCpu, measure_section, section_rows
-from bench.rig import BenchSection, RigTarget, Row
+from bench.rig_sections import BenchSection, RigTarget, Row
 from formats.console import console
 from formats.errors import AuscultError
 from rig.errors import DeviceError

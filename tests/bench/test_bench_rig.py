@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from auscult.cli import main
-from bench.rig import SECTIONS, Row, rtde_rows
+from bench.rig_sections import SECTIONS, Row, rtde_rows
 
 
 def run(

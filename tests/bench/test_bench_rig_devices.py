@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from bench.rig import RigTarget, all_sections
+from bench.rig import all_sections
 from bench.rig_devices import (
     camera_rows,
     endeffector_rows,
@@ -15,6 +15,7 @@ from bench.rig_devices import (
     measure_world,
     world_rows,
 )
+from bench.rig_sections import RigTarget
 from formats.errors import AuscultError
 
 
