@@ -70,25 +70,6 @@ def safe_joint_speed(
     return float(max(MIN_JOINT_SPEED_RAD_S, min(joint_speed_rad_s, allowed)))
 
 
-def peak_tool_speed(
-    q_from: npt.ArrayLike,
-    q_to: npt.ArrayLike,
-    joint_speed_rad_s: float,
-    points_in_tool0: npt.ArrayLike,
-) -> float:
-    """The fastest tool point's speed (m/s) of a joint move at ``joint_speed_rad_s``."""
-    q0 = np.asarray(q_from, dtype=np.float64)
-    delta = np.asarray(q_to, dtype=np.float64) - q0
-    lead = float(np.abs(delta).max())
-    if lead < 1e-9:
-        return 0.0
-    points = np.vstack([np.zeros((1, 3)), np.asarray(points_in_tool0, dtype=np.float64)])
-    s = np.linspace(0.0, 1.0, 257)
-    path = np.stack([transform_points(fk(q0 + si * delta), points) for si in s])
-    dp_ds = np.linalg.norm(np.diff(path, axis=0), axis=2) / (s[1] - s[0])
-    return float(dp_ds.max()) * joint_speed_rad_s / lead
-
-
 def move_joints(
     robot: UrRobot,
     q: npt.ArrayLike,

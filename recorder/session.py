@@ -31,17 +31,15 @@ import resource
 import sys
 import threading
 import time
-from dataclasses import dataclass, replace
-from importlib.metadata import PackageNotFoundError, version
-from typing import TYPE_CHECKING, Any, Final
-
-import numpy as np
+from dataclasses import replace
+from typing import TYPE_CHECKING, Final
 
 from formats.errors import AuscultError
 from formats.events import EventKind
 from formats.metadata import ClockAnchor, SessionInfo, SessionKind
 from formats.samples import CameraInfoSample, Event
 from formats.topics import Frames
+from formats.version import software_version
 from formats.writer import SessionWriter, calibration_transforms
 from recorder.acquisition import CameraReader, PolledStream, RobotPoller, SampleQueue
 from recorder.capture import CaptureGate
@@ -53,6 +51,7 @@ from recorder.frames import FrameSink
 from recorder.health import RecordStatus, StreamCounter
 from recorder.messages import RobotMessages
 from recorder.options import Device, LossPolicy
+from recorder.pipeline import AbortWatcher, Pipeline, pipeline_drops, pipeline_figures
 from recorder.preflight import run_preflight
 from recorder.rtde_stream import RtdeStream
 from recorder.scan import ScanRoutine
@@ -76,14 +75,6 @@ if TYPE_CHECKING:
 _log = logging.getLogger(__name__)
 SESSION_FILE: Final = "session.mcap"
 _JOIN_S: Final = 5.0
-
-
-def software_version() -> str:
-    """The installed auscult version (recorded in the session record)."""
-    try:
-        return version("auscult")
-    except PackageNotFoundError:
-        return "0.0.0+unknown"
 
 
 def session_folder(options: RecordOptions, *, now_s: float | None = None) -> tuple[str, Path]:
@@ -316,7 +307,7 @@ class _Recording:
             self._write_latched(writer, clock)
             pipeline = self._start_pipeline(writer, clock, on_status, frame_listener)
             sys.setswitchinterval(opts.gil_switch_interval_s)
-            watcher = _AbortWatcher(abort, pipeline.writer_loop)
+            watcher = AbortWatcher(abort, pipeline.writer_loop)
             watcher.start()
             try:
                 reason = self._routine(pipeline, clock)
@@ -389,7 +380,7 @@ class _Recording:
         clock: SessionClock,
         on_status: StatusCallback | None,
         frame_listener: Callable[[FrameSeen], None] | None,
-    ) -> _Pipeline:
+    ) -> Pipeline:
         opts, devices = self.options, self.devices
         counters = self.counters
         robot_q, spring_q, servo_q = self.robot_q, self.spring_q, self.servo_q
@@ -461,7 +452,7 @@ class _Recording:
         encoder.start()
         for thread in (poller, spring, servo, camera):
             thread.start()
-        return _Pipeline(
+        return Pipeline(
             writer_loop=writer_loop,
             encoder=encoder,
             gate=gate,
@@ -473,7 +464,7 @@ class _Recording:
             camera=camera,
         )
 
-    def _routine(self, pipeline: _Pipeline, clock: SessionClock) -> str:
+    def _routine(self, pipeline: Pipeline, clock: SessionClock) -> str:
         opts = self.options
         if opts.motion:
             routine = ScanRoutine(
@@ -521,7 +512,7 @@ class _Recording:
 
     def _finish(
         self,
-        pipeline: _Pipeline,
+        pipeline: Pipeline,
         writer: SessionWriter,
         clock: SessionClock,
         *,
@@ -551,105 +542,11 @@ class _Recording:
         cpu = (cpu_end.ru_utime - cpu_start.ru_utime) + (cpu_end.ru_stime - cpu_start.ru_stime)
         wall = time.perf_counter() - wall_start
         writer.set_recorder_stats(
-            dropped=_drops(pipeline),
-            recorder=_figures(pipeline, cpu_s=cpu, wall_s=wall, report=self.report),
+            dropped=pipeline_drops(pipeline),
+            recorder=pipeline_figures(pipeline, cpu_s=cpu, wall_s=wall, report=self.report),
         )
-
-
-@dataclass(frozen=True, kw_only=True)
-class _Pipeline:
-    """The running threads of one recording."""
-
-    writer_loop: WriterLoop
-    encoder: EncoderPool
-    gate: CaptureGate
-    sink: FrameSink
-    producers: list[threading.Thread]
-    poller: RobotPoller | RtdeStream
-    spring: PolledStream[Any]
-    servo: PolledStream[Any]
-    camera: CameraReader
-
-
-class _AbortWatcher:
-    """Turns an external abort event into a stop request (no thread when there is none)."""
-
-    def __init__(self, abort: threading.Event | None, loop: WriterLoop) -> None:
-        self._abort = abort
-        self._loop = loop
-        self._done = threading.Event()
-        self._thread = (
-            threading.Thread(target=self._run, name="rec-abort", daemon=True) if abort else None
-        )
-
-    def start(self) -> None:
-        if self._thread is not None:
-            self._thread.start()
-
-    def _run(self) -> None:
-        assert self._abort is not None
-        while not self._done.is_set():
-            if self._abort.wait(0.1):
-                self._loop.request_stop("aborted")
-                return
-
-    def close(self) -> None:
-        self._done.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
 
 
 def _e_series(info: dict[str, str]) -> bool:
     version_text = info.get("polyscope_version", "5")
     return not version_text[:1].isdigit() or int(version_text.split(".")[0]) >= 5
-
-
-def _drops(p: _Pipeline) -> dict[str, int]:
-    counters = p.writer_loop.inputs.counters
-    return {name: c.dropped + c.device_missed for name, c in counters.items()}
-
-
-def _figures(
-    p: _Pipeline, *, cpu_s: float, wall_s: float, report: PreflightReport
-) -> dict[str, str]:
-    loop = p.writer_loop
-    counters = loop.inputs.counters
-    figures: dict[str, str] = {
-        "recorder": f"auscult {software_version()}",
-        "wall_s": f"{wall_s:.3f}",
-        "cpu_s": f"{cpu_s:.3f}",
-        "cpu_cores": f"{cpu_s / wall_s:.3f}" if wall_s > 0 else "",
-        "frames_encoded": str(p.encoder.encoded),
-        "frames_not_kept": str(p.sink.skipped),
-        "flushes": str(loop.flushes),
-        "estimated_bytes": str(report.estimated_bytes),
-    }
-    times = list(p.encoder.encode_times_s)
-    if times:
-        figures["encode_ms_median"] = f"{1000 * float(np.median(times)):.2f}"
-    if loop.flush_s:
-        figures["flush_ms_max"] = f"{1000 * max(loop.flush_s):.2f}"
-    for name, c in counters.items():
-        figures[f"{name}.received"] = str(c.received)
-        figures[f"{name}.queue_dropped"] = str(c.dropped)
-        figures[f"{name}.device_missed"] = str(c.device_missed)
-    for q in (p.poller.queue, p.spring.queue, p.servo.queue):
-        figures[f"{q.counter.name}.queue_high_water"] = str(q.high_water)
-    for mapper in (loop.rtde_clock, loop.netft_clock):
-        st = mapper.stats()
-        figures[f"clock.{st.name}.offset_ns"] = str(st.offset_ns)
-        figures[f"clock.{st.name}.drift_ppm"] = (
-            "" if st.drift_ppm is None else f"{st.drift_ppm:.3f}"
-        )
-        figures[f"clock.{st.name}.latency_median_ns"] = str(st.latency_median_ns)
-    figures["netft.ft_sequence_step"] = str(loop.netft_sequence.step)
-    figures["netft.stamps_carried"] = str(loop.netft_sequence.carried)
-    figures["robot.reconnects"] = str(p.poller.reconnects)
-    figures["robot.stream"] = type(p.poller).__name__
-    for name, stream in (("spring", p.spring), ("servo", p.servo)):
-        s = stream.stats()
-        figures[f"{name}.read_errors"] = str(stream.errors)
-        figures[f"{name}.rate_hz"] = f"{s.rate_hz:.2f}"
-        figures[f"{name}.overruns"] = str(s.overruns)
-    figures["camera.read_errors"] = str(p.camera.errors)
-    return figures

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from importlib import metadata
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -25,6 +24,7 @@ from formats.metadata import (
     SessionKind,
 )
 from formats.reader import SessionReader
+from formats.version import software_version
 from replay.approval import SESSION_FILE
 from replay.executor import Executor
 from replay.force_loop import SpringForceLoop
@@ -63,13 +63,6 @@ if TYPE_CHECKING:
     from rig.config import RigConfig
 
 
-def _software_version() -> str:
-    try:
-        return metadata.version("auscult")
-    except metadata.PackageNotFoundError:
-        return "unknown"
-
-
 def _session_record(
     session_dir: Path, prepared: PreparedReplay, operator: str
 ) -> Callable[[Path], SessionInfo]:
@@ -90,7 +83,7 @@ def _session_record(
             operator=operator or approval.clinician,
             kind=SessionKind.REPLAY,
             created_ns=time.time_ns(),
-            software_version=_software_version(),
+            software_version=software_version(),
             derived_from={
                 SESSION_FILE: approval.session.sha256,
                 approval.targets.path: approval.targets.sha256,

@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from importlib import metadata
 from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
 from formats.targets import sha256_file
+from formats.version import software_version
 from replay.approval import (
     Decision,
     build_approval,
@@ -80,13 +80,6 @@ class DecisionResult:
     key_id: str
     sites: dict[str, float]
     edits: int
-
-
-def _software_version() -> str:
-    try:
-        return metadata.version("auscult")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def check_fresh(inputs: ReviewInputs, plan: ReviewPlan, stamp: PageStamp) -> None:
@@ -161,7 +154,7 @@ def decide(
             targets_path=targets_path,
             note=note,
             edits=plan.edits(),
-            software_version=_software_version(),
+            software_version=software_version(),
             session_id=inputs.targets.session_id,
         )
     except ApprovalError as err:

@@ -60,10 +60,6 @@ UR5E_DH = DhParameters(
 """UR's published UR5e table. a3 is -0.3922 (the UR5's -0.39225 is wrong for the e-Series)."""
 
 
-def _vec6(values: Sequence[float]) -> Vector:
-    return np.asarray(values, dtype=np.float64)
-
-
 @dataclass(frozen=True, kw_only=True)
 class JointLimits:
     """Position and speed limits per joint.

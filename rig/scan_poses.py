@@ -104,14 +104,6 @@ class ScanPose:
     q: Vector
 
 
-def default_T_base_chest() -> Matrix:
-    """``T_base_chest`` of the default layout (supine, head towards the base).
-
-    The chest top is at :data:`DEFAULT_CHEST_TOP_BASE_M` and the body axes equal the base axes.
-    """
-    return make_transform(np.eye(3), DEFAULT_CHEST_TOP_BASE_M)
-
-
 def pose_name(offset_x_m: float, height_m: float) -> str:
     """Label of a scan pose, e.g. ``x-200_h300`` (millimetres)."""
     return f"x{round(offset_x_m * 1000):+d}_h{round(height_m * 1000)}".replace("+0_", "0_")

@@ -4,10 +4,10 @@ The generator needs a handful of measurements that fix a torso's size and propor
 breadth, depth and circumference at nipple level, the waist at the navel, shoulder breadth,
 stature and the vertical nipple-to-navel distance. ANSUR II (US Army, 2012; public domain) has
 all of them for 4,082 men and 1,986 women. The project ships only their per-sex means and
-covariance (``ansur2_torso_stats.json``, computed by :func:`table_statistics` from
-``../shared/data/anthropometry/ansur2_torso.csv``), so bodies can be generated without the table;
-with the table at hand a body can instead copy one real person (:func:`sample_dimensions` with
-``table=``).
+covariance (``ansur2_torso_stats.json``, computed from the table
+``anthropometry/ansur2_torso.csv``; the tests recompute and compare them), so bodies can be
+generated without the table; with the table at hand a body can instead copy one real person
+(:func:`sample_dimensions` with ``table=``).
 
 ANSUR's ``chestheight`` is the standing height of the chest landmark (taken to be nipple level)
 and ``waistheightomphalion`` the height of the navel: their difference is the nipple-to-navel
@@ -184,37 +184,6 @@ def _read_table(path: Path, sex: Sex) -> npt.NDArray[np.float64]:
     if not out:
         raise BodyError(f"{path} has no rows with Gender = {_CSV_SEX[sex]!r}")
     return np.asarray(out, dtype=np.float64)
-
-
-def table_statistics(path: Path) -> dict[Sex, SexStatistics]:
-    """Per-sex mean and covariance of :data:`COLUMNS` from the ANSUR II torso CSV."""
-    out = {}
-    for sex in Sex:
-        data = _read_table(path, sex)
-        out[sex] = SexStatistics(
-            n=data.shape[0], mean=data.mean(axis=0), cov=np.cov(data, rowvar=False)
-        )
-    return out
-
-
-def write_statistics(table: Path, out: Path) -> None:
-    """Write :func:`table_statistics` as the JSON resource this module ships."""
-    stats = table_statistics(table)
-    doc = {
-        "source": "ANSUR II public release (Gordon et al., NATICK/TR-15/007), public domain",
-        "columns": list(COLUMNS),
-        "units": "mm",
-        "note": "nipple_to_navel = chestheight - waistheightomphalion",
-        "sexes": {
-            sex.value: {
-                "n": s.n,
-                "mean": [round(float(v), 4) for v in s.mean],
-                "cov": [[round(float(v), 4) for v in row] for row in s.cov],
-            }
-            for sex, s in stats.items()
-        },
-    }
-    out.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
 
 
 @functools.cache

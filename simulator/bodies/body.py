@@ -179,10 +179,6 @@ class Body:
     closed: bool
     params: BodyParams
 
-    def raycaster(self) -> MeshRaycaster:
-        """A ray caster on the body's true surface (body frame)."""
-        return MeshRaycaster(self.mesh.vertices, self.mesh.triangles)
-
 
 def project_landmarks(
     caster: MeshRaycaster, approx: FloatArray, anterior: FloatArray

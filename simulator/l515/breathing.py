@@ -98,43 +98,6 @@ def depth_gains(
     return gains
 
 
-def depth_offset(
-    z: npt.NDArray[np.float32],
-    *,
-    gains: npt.NDArray[np.float32],
-    rays: npt.NDArray[np.float32],
-    T_base_depth: Matrix,
-    field: DisplacementField,
-    t_s: float,
-    step: int = 8,
-) -> npt.NDArray[np.float32]:
-    """Change of depth (metres, shape (H, W)) of each pixel when the scene moves by ``field``.
-
-    Parameters
-    ----------
-    z : ndarray, shape (H, W), float32
-        Clean depth, NaN where nothing is hit.
-    gains : ndarray, shape (3, H, W), float32
-        :func:`depth_gains` of the clean frame.
-    rays : ndarray, shape (H*W, 3), float32
-        Pixel rays scaled to z = 1 (:func:`simulator.l515.raycast.pixel_rays`).
-    T_base_depth : ndarray, shape (4, 4)
-        Pose the clean frame was rendered at.
-    field : DisplacementField
-        Displacement of rest-pose points in ``base``.
-    t_s : float
-        Time at which to evaluate it.
-    step : int
-        Grid spacing in pixels of the field's evaluation.
-
-    """
-    height, width = z.shape
-    _, d_coarse = _displacement_on_grid(
-        z, rays=rays, T_base_cam=T_base_depth, field=field, t_s=t_s, step=step
-    )
-    return _offset_from(d_coarse, gains, width, height)
-
-
 def _offset_from(
     d_coarse: npt.NDArray[np.float32], gains: npt.NDArray[np.float32], width: int, height: int
 ) -> npt.NDArray[np.float32]:
@@ -148,31 +111,6 @@ def _offset_from(
         if c:
             offset += term
     return offset
-
-
-def color_flow_maps(
-    z: npt.NDArray[np.float32],
-    *,
-    rays: npt.NDArray[np.float32],
-    intrinsics: CameraIntrinsics,
-    T_base_color: Matrix,
-    field: DisplacementField,
-    t_s: float,
-    step: int = 8,
-    grid: npt.NDArray[np.float32] | None = None,
-) -> npt.NDArray[np.float32]:
-    """The ``cv2.remap`` map, (H, W, 2) float32 (x, y), that moves the colour image with the scene.
-
-    ``grid`` is the identity map (:func:`identity_grid`), if cached.
-    """
-    height, width = z.shape
-    points, d = _displacement_on_grid(
-        z, rays=rays, T_base_cam=T_base_color, field=field, t_s=t_s, step=step
-    )
-    if grid is None:
-        grid = identity_grid(width, height)
-    xy: npt.NDArray[np.float32] = grid - _flow(points, d, intrinsics, width, height)
-    return xy
 
 
 def _flow(

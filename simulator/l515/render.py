@@ -22,7 +22,7 @@ from formats.geometry import Matrix, check_transform, invert
 from simulator.l515.errors import VirtualCameraError
 from simulator.l515.frames import CleanFrame, DepthNoiseMaps
 from simulator.l515.noise import ColorNoise, DepthNoise, depth_noise_maps
-from simulator.l515.raycast import RaycastScene, linear_to_srgb, pixel_rays, srgb_to_linear
+from simulator.l515.raycast import RaycastScene, linear_to_srgb, pixel_rays
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -214,9 +214,3 @@ class _DepthRender(NamedTuple):
     cos_incidence: npt.NDArray[np.float32]
     reflectivity: npt.NDArray[np.float32]
     noise: DepthNoiseMaps
-
-
-def shade_reference(albedo_srgb: npt.ArrayLike, cos_incidence: float, lighting: Lighting) -> float:
-    """The 8-bit value a grey of sRGB ``albedo_srgb`` renders at, for tests and documentation."""
-    linear = float(srgb_to_linear(albedo_srgb)) * (lighting.ambient + lighting.ring * cos_incidence)
-    return float(np.rint(linear_to_srgb(linear) * 255.0))

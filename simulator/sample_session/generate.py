@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
@@ -30,6 +29,7 @@ from formats.mcap_file import RosMcapFile
 from formats.metadata import ClockAnchor, SessionInfo, SessionKind
 from formats.samples import CameraInfoSample
 from formats.topics import Frames
+from formats.version import software_version
 from formats.writer import SessionWriter, calibration_transforms
 from simulator.errors import SimulationError
 from simulator.ground_truth import GROUND_TRUTH_FILE, SURFACE_FILE, write_ground_truth
@@ -76,13 +76,6 @@ WORLD_TIME_AT_START_S: Final = 12.0
 while, as it would be when a recorder connects."""
 MONOTONIC_AT_START_NS: Final = 86_400_000_000_000
 """The host's monotonic clock at the anchor (a host up for a day)."""
-
-
-def _software_version() -> str:
-    try:
-        return version("auscult")
-    except PackageNotFoundError:
-        return "0.0.0+unknown"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -291,7 +284,7 @@ def _generate(
             timeline=timeline,
             track=track,
             world_time_at_start_s=WORLD_TIME_AT_START_S,
-            software_version=_software_version(),
+            software_version=software_version(),
         ),
     )
     gt_path = write_ground_truth(gt, directory, surface=world.patient.placed.body_mesh)
@@ -329,7 +322,7 @@ def _write_session(
         operator="auscult sim session",
         kind=SessionKind.SCAN if spec.routine is Routine.SCAN else SessionKind.CALIBRATION,
         created_ns=spec.start_ns,
-        software_version=_software_version(),
+        software_version=software_version(),
         notes=(
             f"simulated on the virtual rig ({spec.routine.value} routine); the ground truth is "
             f"in {GROUND_TRUTH_FILE} beside this file"

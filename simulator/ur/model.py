@@ -19,7 +19,6 @@ re-upload the script.
 from __future__ import annotations
 
 import logging
-import math
 import re
 import threading
 from dataclasses import dataclass
@@ -509,10 +508,3 @@ class RobotModel:
         with self.lock:
             name = f"{self.program_name}.urp" if self.program_name else "<unnamed>"
             return f"{self.runtime_state.name} {name}"
-
-    def protective_stop_age_s(self) -> float:
-        """Seconds since the current protective stop began (``inf`` when there is none)."""
-        with self.lock:
-            if self._protective_stop_s is None:
-                return math.inf
-            return self.time_s - self._protective_stop_s

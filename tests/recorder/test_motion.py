@@ -5,12 +5,35 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
-from recorder.motion import peak_tool_speed, safe_joint_speed
+from formats.geometry import transform_points
+from recorder.motion import safe_joint_speed
 from recorder.scan import chest_transform
 from rig.config import CAD_CALIBRATION
+from rig.kinematics import fk
 from rig.scan_poses import HOME_Q_REFERENCE, home_pose, scan_poses
+
+
+def peak_tool_speed(
+    q_from: npt.ArrayLike,
+    q_to: npt.ArrayLike,
+    joint_speed_rad_s: float,
+    points_in_tool0: npt.ArrayLike,
+) -> float:
+    """The fastest tool point's speed (m/s) of a joint move at ``joint_speed_rad_s``."""
+    q0 = np.asarray(q_from, dtype=np.float64)
+    delta = np.asarray(q_to, dtype=np.float64) - q0
+    lead = float(np.abs(delta).max())
+    if lead < 1e-9:
+        return 0.0
+    points = np.vstack([np.zeros((1, 3)), np.asarray(points_in_tool0, dtype=np.float64)])
+    s = np.linspace(0.0, 1.0, 257)
+    path = np.stack([transform_points(fk(q0 + si * delta), points) for si in s])
+    dp_ds = np.linalg.norm(np.diff(path, axis=0), axis=2) / (s[1] - s[0])
+    return float(dp_ds.max()) * joint_speed_rad_s / lead
+
 
 POINTS = np.array(
     [CAD_CALIBRATION.T_tool0_camera[:3, 3], CAD_CALIBRATION.T_tool0_stethoscope[:3, 3]]

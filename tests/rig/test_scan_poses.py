@@ -6,9 +6,19 @@ import pytest
 from numpy.testing import assert_allclose
 
 from formats import geometry as g
+from formats.geometry import make_transform
 from rig import kinematics as k
 from rig import scan_poses as sp
 from rig.errors import KinematicsError
+
+
+def default_T_base_chest() -> np.ndarray:
+    """``T_base_chest`` of the default layout (supine, head towards the base).
+
+    The chest top is at :data:`DEFAULT_CHEST_TOP_BASE_M` and the body axes equal the base axes.
+    """
+    return make_transform(np.eye(3), sp.DEFAULT_CHEST_TOP_BASE_M)
+
 
 # A plausible hand-eye transform: the L515 7 cm beside the flange axis, 4 cm out, looking along
 # tool0's z (the stethoscope's approach direction).
@@ -19,7 +29,7 @@ TOL = 1e-9
 
 
 def test_five_positions_across_the_body_at_the_height_above_the_chest_top() -> None:
-    T_chest = sp.default_T_base_chest()
+    T_chest = default_T_base_chest()
     for height in sp.PAPER_HEIGHTS_M:
         poses = sp.scan_poses(T_chest, T_TOOL0_CAMERA, height_m=height)
         assert [p.name for p in poses] == [
@@ -36,7 +46,7 @@ def test_five_positions_across_the_body_at_the_height_above_the_chest_top() -> N
 
 
 def test_camera_looks_at_the_chest_top_with_the_head_up_in_the_image() -> None:
-    T_chest = sp.default_T_base_chest()
+    T_chest = default_T_base_chest()
     chest_top = T_chest[:3, 3]
     for pose in sp.scan_poses(T_chest, T_TOOL0_CAMERA, height_m=0.3):
         z = pose.T_base_camera[:3, 2]
@@ -51,20 +61,20 @@ def test_camera_looks_at_the_chest_top_with_the_head_up_in_the_image() -> None:
 
 
 def test_down_aim_keeps_every_view_parallel() -> None:
-    T_chest = sp.default_T_base_chest()
+    T_chest = default_T_base_chest()
     for pose in sp.scan_poses(T_chest, T_TOOL0_CAMERA, aim=sp.Aim.DOWN):
         assert_allclose(pose.T_base_camera[:3, 2], [0.0, 0.0, -1.0], atol=TOL)
 
 
 def test_joint_solutions_reproduce_the_camera_pose_through_the_chain() -> None:
-    for pose in sp.scan_poses(sp.default_T_base_chest(), T_TOOL0_CAMERA, height_m=0.25):
+    for pose in sp.scan_poses(default_T_base_chest(), T_TOOL0_CAMERA, height_m=0.25):
         assert_allclose(k.fk(pose.q), pose.T_base_tool0, atol=TOL)
         # The paper's chain: T_base_camera = T_base_tool0 @ T_tool0_camera.
         assert_allclose(pose.T_base_tool0 @ T_TOOL0_CAMERA, pose.T_base_camera, atol=1e-9)
 
 
 def test_consecutive_poses_stay_on_one_branch_with_short_moves() -> None:
-    poses = sp.scan_poses(sp.default_T_base_chest(), T_TOOL0_CAMERA)
+    poses = sp.scan_poses(default_T_base_chest(), T_TOOL0_CAMERA)
     branches = {k.branch_of(p.q) for p in poses}
     assert len(branches) == 1
     for a, b in itertools.pairwise(poses):
@@ -98,7 +108,7 @@ def test_default_layout_survives_random_placements_at_every_height() -> None:
 
 
 def test_home_pose_looks_down_and_shares_the_scan_branch() -> None:
-    T_chest = sp.default_T_base_chest()
+    T_chest = default_T_base_chest()
     home = sp.home_pose(T_chest, T_TOOL0_CAMERA)
     assert home.name == "home"
     assert_allclose(home.T_base_camera[:3, 2], [0.0, 0.0, -1.0], atol=TOL)
@@ -111,4 +121,4 @@ def test_unreachable_layout_names_the_pose() -> None:
     with pytest.raises(KinematicsError, match="x-200_h300"):
         sp.scan_poses(far, T_TOOL0_CAMERA)
     with pytest.raises(KinematicsError, match="above the chest"):
-        sp.camera_pose(sp.default_T_base_chest(), offset_x_m=0.0, height_m=0.0)
+        sp.camera_pose(default_T_base_chest(), offset_x_m=0.0, height_m=0.0)

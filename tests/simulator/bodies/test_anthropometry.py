@@ -15,9 +15,21 @@ if TYPE_CHECKING:
     from pathlib import Path
 
 
+def table_statistics(path: Path) -> dict[Sex, an.SexStatistics]:
+    """Per-sex mean and covariance of ``an.COLUMNS`` from the ANSUR II torso CSV (how the
+    shipped ``ansur2_torso_stats.json`` was made)."""
+    out = {}
+    for sex in Sex:
+        data = an._read_table(path, sex)
+        out[sex] = an.SexStatistics(
+            n=data.shape[0], mean=data.mean(axis=0), cov=np.cov(data, rowvar=False)
+        )
+    return out
+
+
 def test_shipped_statistics_are_those_of_the_ansur_table(shared_data: Path) -> None:
     table = shared_data / "anthropometry" / "ansur2_torso.csv"
-    fresh = an.table_statistics(table)
+    fresh = table_statistics(table)
     shipped = an.shipped_statistics()
     for sex in Sex:
         assert shipped[sex].n == fresh[sex].n

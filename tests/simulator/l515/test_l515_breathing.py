@@ -10,15 +10,53 @@ import pytest
 from l515_scenes import grid_mesh, look_at, makehuman
 
 from formats.geometry import invert, make_transform, rotvec_to_matrix, transform_points
-from simulator.l515.breathing import depth_gains, depth_offset
+from simulator.l515.breathing import _displacement_on_grid, _offset_from, depth_gains
 from simulator.l515.noise import ColorNoise, DepthNoise
 from simulator.l515.raycast import pixel_rays
 from simulator.l515.sensors import l515_camera_model
 from simulator.l515.simulator import L515Simulator
-from simulator.scene import SceneMesh, StillScene, TexturedQuad
+from simulator.scene import DisplacementField, SceneMesh, StillScene, TexturedQuad
 
 if TYPE_CHECKING:
     from pathlib import Path
+
+
+def depth_offset(
+    z: npt.NDArray[np.float32],
+    *,
+    gains: npt.NDArray[np.float32],
+    rays: npt.NDArray[np.float32],
+    T_base_depth: np.ndarray,
+    field: DisplacementField,
+    t_s: float,
+    step: int = 8,
+) -> npt.NDArray[np.float32]:
+    """Change of depth (metres, shape (H, W)) of each pixel when the scene moves by ``field``.
+
+    Parameters
+    ----------
+    z : ndarray, shape (H, W), float32
+        Clean depth, NaN where nothing is hit.
+    gains : ndarray, shape (3, H, W), float32
+        :func:`depth_gains` of the clean frame.
+    rays : ndarray, shape (H*W, 3), float32
+        Pixel rays scaled to z = 1 (:func:`simulator.l515.raycast.pixel_rays`).
+    T_base_depth : ndarray, shape (4, 4)
+        Pose the clean frame was rendered at.
+    field : DisplacementField
+        Displacement of rest-pose points in ``base``.
+    t_s : float
+        Time at which to evaluate it.
+    step : int
+        Grid spacing in pixels of the field's evaluation.
+
+    """
+    height, width = z.shape
+    _, d_coarse = _displacement_on_grid(
+        z, rays=rays, T_base_cam=T_base_depth, field=field, t_s=t_s, step=step
+    )
+    return _offset_from(d_coarse, gains, width, height)
+
 
 TINY = {"depth_resolution": (320, 240), "color_resolution": (960, 540)}
 Q = 0.00025

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 import open3d as o3d
 import pyrealsense2 as rs
 import pytest
@@ -14,13 +15,20 @@ from formats.geometry import invert, make_transform, rotvec_to_matrix, transform
 from rig.l515.profiles import intrinsics_to_rs
 from simulator.l515.noise import ColorNoise, DepthNoise
 from simulator.l515.raycast import linear_to_srgb, pixel_rays, srgb_to_linear
-from simulator.l515.render import Lighting, shade_reference
+from simulator.l515.render import Lighting
 from simulator.l515.sensors import l515_camera_model
 from simulator.l515.simulator import L515Simulator
 from simulator.scene import SceneMesh, TexturedQuad
 
 if TYPE_CHECKING:
     from pathlib import Path
+
+
+def shade_reference(albedo_srgb: npt.ArrayLike, cos_incidence: float, lighting: Lighting) -> float:
+    """The 8-bit value a grey of sRGB ``albedo_srgb`` renders at, for tests and documentation."""
+    linear = float(srgb_to_linear(albedo_srgb)) * (lighting.ambient + lighting.ring * cos_incidence)
+    return float(np.rint(linear_to_srgb(linear) * 255.0))
+
 
 SMALL = {"depth_resolution": (640, 480), "color_resolution": (960, 540)}
 Q = 0.00025  # the Z16 unit
