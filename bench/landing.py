@@ -60,6 +60,7 @@ from processing.registration.surface import merge_surface
 from processing.targets import build_targets
 from rig.scan_poses import scan_poses
 from simulator.bodies import load_mesh_body, make_body
+from simulator.bodies.shipped_meshes import MAKEHUMAN_DIR, MAKEHUMAN_MESHES
 
 if TYPE_CHECKING:
     from formats.geometry import Matrix
@@ -69,7 +70,6 @@ VALVES = ("aortic", "pulmonary", "tricuspid", "mitral")
 PAPER_MEAN_MM = (9.3, 17.4)
 TARGET_MM = {"generated": 5.0, "makehuman": 8.0}
 """Issue 7's targets for the mean 3-D error of every valve."""
-MAKEHUMAN = ("mh_male_young.ply", "mh_female_young.ply", "mh_neutral.ply")
 MARKER_STYLES = ("dot", "cross", "ring", "none")
 
 
@@ -108,8 +108,8 @@ class Failure:
 def _body(bodies: str, seed: int, markers: str) -> tuple[object, str]:
     """The body of placement ``seed`` in a body set, and its description."""
     if bodies == "makehuman":
-        name = MAKEHUMAN[seed % len(MAKEHUMAN)]
-        mesh = vs.MAKEHUMAN_DIR / name
+        name = MAKEHUMAN_MESHES[seed % len(MAKEHUMAN_MESHES)]
+        mesh = MAKEHUMAN_DIR / name
         sex = "female" if "female" in name else ("male" if "_male" in name else None)
         style = markers if markers != "mixed" else MARKER_STYLES[seed % len(MARKER_STYLES)]
         return load_mesh_body(mesh, markers=style, sex=sex), f"{name} {style}"

@@ -49,6 +49,7 @@ from processing.hand_eye import BoardView, calibrate_hand_eye
 from processing.registration.params import Mode, RegistrationParams
 from processing.registration.register import register_views
 from processing.registration.surface import merge_surface
+from simulator.bodies.shipped_meshes import MAKEHUMAN_MALE
 
 if TYPE_CHECKING:
     from formats.geometry import Matrix
@@ -148,7 +149,7 @@ def _sim_config(body: str, seed: int) -> Any:
     from simulator.sample_session import configure  # noqa: PLC0415
 
     if body == "makehuman":
-        return configure(SimConfig(), body=str(vs.MAKEHUMAN_DIR / "mh_male_young.ply"), seed=seed)
+        return configure(SimConfig(), body=str(MAKEHUMAN_MALE), seed=seed)
     if body.startswith("generated"):
         sex = body.partition("-")[2] or "male"
         return configure(SimConfig(), body="generated", sex=sex, seed=seed)

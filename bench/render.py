@@ -17,7 +17,6 @@ used meanwhile: on a shared 2-core machine wall times stretch when others are bu
 
 from __future__ import annotations
 
-import os
 import resource
 import statistics
 import time
@@ -35,6 +34,7 @@ from rig.l515.channel import FrameChannelClient
 from rig.l515.config import L515Config
 from rig.l515.driver import L515Camera
 from rig.scan_poses import camera_pose
+from simulator.bodies.shipped_meshes import MAKEHUMAN_MALE
 from simulator.l515.live import LiveL515, LoopedFrames
 from simulator.l515.sensors import l515_camera_model
 from simulator.l515.server import L515FrameServer
@@ -47,12 +47,6 @@ if TYPE_CHECKING:
 
 RENDER_TARGET_S: Final = 0.5
 FRAME_PERIOD_MS: Final = 1000.0 / 30.0
-SHARED_DATA: Final = Path(
-    os.environ.get(
-        "AUSCULT_SHARED_DATA", Path(__file__).resolve().parents[2].parent / "shared/data"
-    )
-)
-MAKEHUMAN: Final = SHARED_DATA / "bodies/makehuman"
 
 
 @dataclass
@@ -98,7 +92,7 @@ def _load_scene(body: str, seed: int, mesh_path: Path | None) -> _Scene:
     if mesh_path is not None or body == "makehuman":
         import open3d as o3d  # noqa: PLC0415 - only this branch needs it
 
-        path = mesh_path or MAKEHUMAN / "mh_male_young.ply"
+        path = mesh_path or MAKEHUMAN_MALE
         if not path.is_file():
             raise AuscultError(f"mesh {path} not found; pass --mesh PATH or --body generated")
         m = o3d.io.read_triangle_mesh(path).subdivide_loop(2)

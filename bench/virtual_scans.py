@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
 import numpy as np
@@ -37,6 +36,7 @@ from rig.scan_poses import HOME_Q_REFERENCE, scan_poses
 from simulator.bodies import PlacedBody, make_body, place_body
 from simulator.bodies.layout import bed_mesh
 from simulator.bodies.mesh_body import load_mesh_body
+from simulator.bodies.shipped_meshes import MAKEHUMAN_MALE
 from simulator.calibration_routine import board_on_bed, look_at_camera
 from simulator.ground_truth import GroundTruth, compute_ground_truth
 from simulator.l515.sensors import l515_camera_model
@@ -49,7 +49,6 @@ if TYPE_CHECKING:
     from formats.camera import CameraModel
     from simulator.bodies import RigLayout
 
-MAKEHUMAN_DIR: Final = Path(__file__).resolve().parents[2].parent / "shared/data/bodies/makehuman"
 DEPTH_UNITS_MM: Final = 0.25
 """The L515's Z16 unit; the driver rescales to the session's millimetres."""
 
@@ -106,7 +105,7 @@ class VirtualRig:
 def load_body(body: str, seed: int) -> object:
     """``makehuman`` (the male MakeHuman mesh), ``generated-male``/``-female`` or a mesh path."""
     if body == "makehuman":
-        return load_mesh_body(MAKEHUMAN_DIR / "mh_male_young.ply")
+        return load_mesh_body(MAKEHUMAN_MALE)
     if body.startswith("generated"):
         sex = body.partition("-")[2] or "male"
         return make_body(sex, seed=seed)

@@ -1,4 +1,4 @@
-"""Bodies from any triangle mesh with a landmark file (e.g. the MakeHuman meshes in shared data).
+"""Bodies from any triangle mesh with a landmark file (e.g. the shipped MakeHuman meshes).
 
 Steps, each chosen for what the virtual camera above a supine chest needs:
 
