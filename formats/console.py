@@ -6,8 +6,8 @@ measured figures) turns that callback into a bar. Here, below every package, so 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.progress import (
@@ -19,11 +19,13 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    from formats.progress import ProgressCallback
+
 console = Console()
 err_console = Console(stderr=True)
-
-ProgressCallback = Callable[[int, int], None]
-"""``callback(done, total)``: what long library calls accept to report progress."""
 
 
 @contextmanager

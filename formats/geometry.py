@@ -94,9 +94,9 @@ def quaternion_to_rotvec(q: npt.ArrayLike) -> Vector:
         x, y, z, w = -x, -y, -z, -w
     s = float(np.sqrt(x * x + y * y + z * z))
     if s < _SMALL_ANGLE:
-        return 2.0 * np.array([x, y, z])
-    angle = 2.0 * float(np.arctan2(s, w))
-    return np.array([x, y, z]) / s * angle
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z], dtype=np.float64)
+    scale = 2.0 * float(np.arctan2(s, w)) / s
+    return np.array([x * scale, y * scale, z * scale], dtype=np.float64)
 
 
 def matrix_to_quaternion(R: npt.ArrayLike) -> Vector:

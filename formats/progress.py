@@ -1,8 +1,7 @@
-"""The progress callback that long processing calls accept.
+"""The progress callback that long library calls accept.
 
-The same alias as ``formats.console.ProgressCallback``, defined here because ``processing`` may not
-import the CLI package: ``callback(done, total)`` is called as work completes; the CLI draws the
-bar, libraries only report.
+``callback(done, total)`` is called as work completes; libraries only report, the CLI draws the
+bar (:mod:`formats.console`). Here, without rich, so every package can name the type.
 """
 
 from collections.abc import Callable

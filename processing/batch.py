@@ -30,6 +30,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from formats.errors import AuscultError
+from formats.progress import ProgressCallback, no_progress
 from processing.errors import ProcessingError
 from processing.landing.stage import (
     LandingOptions,
@@ -38,7 +39,6 @@ from processing.landing.stage import (
     land_session,
     summary_row,
 )
-from processing.progress import ProgressCallback, no_progress
 from processing.registration.params import Mode
 from processing.registration.record import PROCESSED_DIR, REGISTRATION_FILE, read_registration
 from processing.registration.stage import CalibrationOverride, register_session

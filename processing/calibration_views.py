@@ -19,11 +19,11 @@ from formats.calibration_target import DEFAULT_TARGET, CharucoTarget
 from formats.errors import AuscultError, MissingDataError
 from formats.events import EventKind
 from formats.metadata import SessionKind
+from formats.progress import ProgressCallback, no_progress
 from formats.scan_poses import group_scan_poses
 from processing.charuco import detect
 from processing.errors import ProcessingError
 from processing.hand_eye import BoardView
-from processing.progress import ProgressCallback, no_progress
 from processing.session_views import (
     file_sha256,
     is_still,

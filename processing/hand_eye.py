@@ -40,9 +40,9 @@ from formats.geometry import (
     rotation_angle,
     rotvec_to_matrix,
 )
+from formats.progress import ProgressCallback, no_progress
 from processing.charuco import Detection, board_pose, project
 from processing.errors import ProcessingError
-from processing.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
     from formats.calibration_target import CharucoTarget

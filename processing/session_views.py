@@ -32,6 +32,7 @@ from formats.events import EventKind
 from formats.geometry import invert, rotation_angle
 from formats.images import decode_color
 from formats.metadata import SessionKind
+from formats.progress import ProgressCallback, no_progress
 from formats.reader import SessionReader
 from formats.scan_poses import ScanPose, group_scan_poses
 from formats.topics import Topics
@@ -43,7 +44,6 @@ from processing.depth_fusion import (
     temporal_median_m,
 )
 from processing.errors import ProcessingError
-from processing.progress import ProgressCallback, no_progress
 from processing.views import ScanView
 
 if TYPE_CHECKING:

@@ -56,7 +56,10 @@ def _circle(centre: Vector, normal: Vector, radius: float) -> np.ndarray:
     a /= float(np.linalg.norm(a))
     b = np.cross(n, a)
     t = np.linspace(0.0, 2.0 * math.pi, CIRCLE_POINTS)
-    return np.asarray(centre) + radius * (np.outer(np.cos(t), a) + np.outer(np.sin(t), b))
+    circle: np.ndarray = np.asarray(centre) + radius * (
+        np.outer(np.cos(t), a) + np.outer(np.sin(t), b)
+    )
+    return circle
 
 
 def _order(s: SiteState) -> int:

@@ -12,10 +12,10 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from formats.progress import ProgressCallback, no_progress
 from processing.landing.sites import LandingParams, LandingResult, place_sites
 from processing.landing.surface import HeightFieldSurface
 from processing.landmarks.detect import LandmarkParams, detect_landmarks, view_axes
-from processing.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
     from collections.abc import Sequence

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import open3d as o3d
 
+from formats.progress import ProgressCallback, no_progress
 from formats.targets import (
     TARGETS_FILE,
     ReviewCode,
@@ -48,7 +49,6 @@ from processing.landmarks.detect import WORKERS, LandmarkParams
 from processing.landmarks.detector_kind import Detector
 from processing.landmarks.model import LandmarkView
 from processing.overlays import draw_overlay, overlay_name, write_png
-from processing.progress import ProgressCallback, no_progress
 from processing.registration.record import (
     PROCESSED_DIR,
     REGISTRATION_FILE,

@@ -207,8 +207,8 @@ def _refine(small: FloatImage, x: int, y: int, r: float) -> Blob | None:
     ]
     if win.size == 0:
         return None
-    py, px = np.unravel_index(int(np.argmax(win)), win.shape)
-    py, px = int(py) + wy0, int(px) + wx0
+    iy, ix = np.unravel_index(int(np.argmax(win)), win.shape)
+    py, px = int(iy) + wy0, int(ix) + wx0
     dxx = float(g[py, px + 1] - 2.0 * g[py, px] + g[py, px - 1])
     dyy = float(g[py + 1, px] - 2.0 * g[py, px] + g[py - 1, px])
     dxy = 0.25 * float(

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from formats.progress import ProgressCallback, no_progress
 from formats.targets import ReviewCode, ReviewReason
 from processing.errors import ProcessingError
 from processing.landmarks.candidates import CandidateParams, view_detections
@@ -40,7 +41,6 @@ from processing.landmarks.model import (
     LandmarkView,
 )
 from processing.landmarks.selection import GeometryPrior, select_landmarks
-from processing.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
     from collections.abc import Sequence

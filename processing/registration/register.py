@@ -29,8 +29,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formats.geometry import check_transform, invert
+from formats.progress import ProgressCallback, no_progress
 from processing.errors import ProcessingError
-from processing.progress import ProgressCallback, no_progress
 from processing.registration.global_mode import register_global
 from processing.registration.params import Mode, RegistrationParams
 from processing.registration.pose_graph import (

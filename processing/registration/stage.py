@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from formats.geometry import check_transform
+from formats.progress import ProgressCallback, no_progress
 from processing.errors import ProcessingError
-from processing.progress import ProgressCallback, no_progress
 from processing.registration.params import Mode, RegistrationParams
 from processing.registration.record import (
     MESH_FILE,

@@ -18,7 +18,7 @@ from processing.registration.result import EdgeReport
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from processing.progress import ProgressCallback
+    from formats.progress import ProgressCallback
     from processing.registration.params import Mode, RegistrationParams
     from processing.registration.pose_graph import GraphResult
     from processing.views import ScanView

@@ -21,9 +21,9 @@ import numpy.typing as npt
 import open3d as o3d
 
 from formats.geometry import transform_points
+from formats.progress import ProgressCallback, no_progress
 from processing.clouds import view_cloud
 from processing.errors import ProcessingError
-from processing.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
