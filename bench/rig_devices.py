@@ -1,10 +1,10 @@
 """``auscult bench rig`` against one ``auscult sim up``: the end-effector and camera sections.
 
-``auscult bench rig`` (``bench_rig.py``) measures RTDE; this module adds, against the same
+``auscult bench rig`` (:mod:`bench.rig_sections`) measures RTDE; this module adds, against the same
 virtual rig:
 
 - ``endeffector``: the F/T stream at 1 kHz (records/s, loss) and the MightyZap read round trip,
-  measured by ``bench_endeffector.measure_section`` (the same code ``auscult bench endeffector``
+  measured by ``bench.endeffector.measure_section`` (the same code ``auscult bench endeffector``
   runs), here against the full virtual rig rather than the end-effector alone;
 - ``world``: the world's own 500 Hz tick (rate, cycles skipped, period p99, cost of its body),
   from the side channel's counters;
@@ -67,7 +67,7 @@ _ENDEFFECTOR_KEYS: Final = (
 
 
 def measure_endeffector(target: RigTarget, duration_s: float) -> dict[str, float]:
-    """F/T rate and loss, servo round trip (``bench_endeffector.measure_section``).
+    """F/T rate and loss, servo round trip (``bench.endeffector.measure_section``).
 
     A device that fails during a run (on an overloaded machine the servo's 0.1 s reply timeout
     can pass) is reported, and the run's figures are NaN (printed as "nan", judged a miss),

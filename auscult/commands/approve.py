@@ -77,17 +77,9 @@ def approve_command(  # noqa: PLR0917 - typer options
 
     Example: auscult approve sessions/S012 --clinician "Dr Sato" --sites aortic,mitral --force-n 5
     """
-    from replay.approval import (
-        Decision,
-        build_approval,
-        sign,
-        write_approval,
-    )
+    from replay.approval import Decision, build_approval, sign, write_approval
     from replay.sites import load_targets
-    from rig.config import (
-        RigConfig,
-        SafetyLimits,
-    )
+    from rig.config import RigConfig, SafetyLimits
 
     limits = RigConfig.load(rig).safety if rig is not None else SafetyLimits()
     names = [n.strip() for item in sites or [] for n in item.split(",") if n.strip()]

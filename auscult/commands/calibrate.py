@@ -101,11 +101,7 @@ def hand_eye_command(
     from formats.version import software_version
     from processing.calibration_views import load_calibration_session
     from processing.hand_eye import calibrate_hand_eye
-    from processing.rig_calibration import (
-        calibration_notes,
-        write_hand_eye,
-        write_rig_calibration,
-    )
+    from processing.rig_calibration import calibration_notes, write_hand_eye, write_rig_calibration
 
     if write and rig is None:
         raise ProcessingError("--write needs --rig rig.toml: the file to write the result into")

@@ -128,10 +128,7 @@ def export_command(
 
     Example: auscult export sessions/S012/session.mcap --to parquet --out S012-tables
     """
-    from formats.export import (
-        export_session,
-        replay_site_windows,
-    )
+    from formats.export import export_session, replay_site_windows
     from formats.reader import SessionReader
 
     if by_site and to is not ExportKind.WAV:

@@ -81,11 +81,7 @@ def _fmt(x: float, digits: int = 2) -> str:
 
 def print_registration(result: RegistrationResult, out_dir: Path) -> None:
     """The per-view and per-edge tables, warnings and written files."""
-    from processing.registration.record import (
-        MESH_FILE,
-        REGISTRATION_FILE,
-        SURFACE_FILE,
-    )
+    from processing.registration.record import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
 
     views = Table(title=f"registration ({result.mode})", title_justify="left")
     for col in ("view", "label", "frames", "points", "vs robot @body mm", "@camera mm", "deg"):
@@ -128,10 +124,7 @@ def print_registration(result: RegistrationResult, out_dir: Path) -> None:
 
 
 def _run_registration(options: StageOptions) -> None:
-    from processing.registration.stage import (
-        processed_dir,
-        register_session,
-    )
+    from processing.registration.stage import processed_dir, register_session
 
     with lazy_progress_bar("registration") as bar:
         result = register_session(

@@ -137,12 +137,7 @@ def run_all(
 
 def run_folder(folder: Path, options: ProcessOptions, *, jobs: int) -> list[SessionOutcome]:
     """``auscult process FOLDER --jobs N``: every session under ``folder``, then a summary."""
-    from processing.batch import (
-        SUMMARY_FILE,
-        find_sessions,
-        process_folder,
-        write_summary,
-    )
+    from processing.batch import SUMMARY_FILE, find_sessions, process_folder, write_summary
 
     sessions = find_sessions(folder)
     if not sessions:

@@ -47,10 +47,7 @@ def _floats(text: str, what: str, count: int | None = None) -> tuple[float, ...]
 
 
 def _policies(items: list[str]) -> dict[Device, LossPolicy]:
-    from recorder import (
-        Device,
-        LossPolicy,
-    )
+    from recorder import Device, LossPolicy
 
     out: dict[Device, LossPolicy] = {}
     for item in items:

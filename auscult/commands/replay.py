@@ -204,10 +204,7 @@ def replay_command(  # noqa: PLR0917 - typer options
     from replay.run import virtual_rig_limits
     from rig.config import RigConfig
     from rig.ur.config import UrConfig
-    from simulator.rig_handle import (
-        SIM,
-        virtual_rig,
-    )
+    from simulator.rig_handle import SIM, virtual_rig
 
     config = ReplayConfig.load(replay_config) if replay_config is not None else ReplayConfig()
     if dwell_s is not None:

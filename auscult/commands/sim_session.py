@@ -126,11 +126,7 @@ def sim_session(  # noqa: PLR0917 - typer options
     Example: auscult sim session --body generated --sex f --seed 3 --out sessions/sim-f3
     """
     from simulator.config import SimConfig
-    from simulator.sample_session import (
-        SessionSpec,
-        configure,
-        generate_session,
-    )
+    from simulator.sample_session import SessionSpec, configure, generate_session
 
     sim_config = configure(
         SimConfig.load(config) if config is not None else SimConfig(),
@@ -182,11 +178,7 @@ def bench_session(
     counted (they are paid once per command).
     """
     from simulator.config import SimConfig
-    from simulator.sample_session import (
-        SessionSpec,
-        configure,
-        generate_session,
-    )
+    from simulator.sample_session import SessionSpec, configure, generate_session
 
     config = configure(
         SimConfig(),
