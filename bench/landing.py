@@ -43,6 +43,7 @@ import pyarrow.parquet as pq
 from rich.table import Table
 
 from bench import virtual_scans as vs
+from bench.registration import calibrate
 from formats.console import console, progress_bar
 from formats.errors import AuscultError
 from formats.sitemap import BodyFrame, builtin_site_map
@@ -407,8 +408,6 @@ def run_landing(
     X_cal = None
     if hand_eye == "calibrated":
         # The registration benchmark's routine: the same virtual rig, calibrated the same way.
-        from bench.registration import calibrate  # noqa: PLC0415
-
         console.print("calibrating the virtual rig's hand-eye ...", highlight=False)
         X_cal, cal_report = calibrate(15, seed=0, camera_seed=0)
         console.print(
