@@ -1,7 +1,7 @@
 """``auscult record``: a scan session on the rig (or ``--rig sim``), with a live health table.
 
 Thin: parses the options into a ``recorder.RecordOptions``, opens the rig
-(``auscult.virtual_rig.open_rig``: ``sim`` starts a virtual rig for the run), calls
+(``simulator.rig_handle.open_rig``: ``sim`` starts a virtual rig for the run), calls
 ``recorder.record_session`` and draws its status callbacks as a live table (per-stream rate
 against nominal, received, dropped, device-missed, queue depth, lost). SIGTERM stops the
 recording like Ctrl-C: the robot brakes and the file is finished.
@@ -21,13 +21,14 @@ from rich.live import Live
 from rich.markup import escape
 from rich.table import Table
 
-from auscult.console import console, err_console
-from auscult.virtual_rig import RigHandle, open_rig, write_virtual_ground_truth
+from formats.console import console, err_console
 from formats.errors import AuscultError
-from recorder import Device, LossPolicy, RecordOptions, RecordStatus, record_session
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
+
+    from recorder import Device, LossPolicy, RecordOptions, RecordStatus
+    from simulator.rig_handle import RigHandle
 
 
 def register(app: typer.Typer) -> None:
@@ -46,6 +47,8 @@ def _floats(text: str, what: str, count: int | None = None) -> tuple[float, ...]
 
 
 def _policies(items: list[str]) -> dict[Device, LossPolicy]:
+    from recorder import Device, LossPolicy
+
     out: dict[Device, LossPolicy] = {}
     for item in items:
         name, _, policy = item.partition("=")
@@ -134,6 +137,9 @@ def record_on(handle: RigHandle, options: RecordOptions) -> tuple[Path, str]:
     On a virtual rig its ground truth is written beside the session (``ground_truth.json``), as
     for every simulated session. Ctrl-C finishes the file and exits with status 130.
     """
+    from recorder import record_session
+    from simulator.rig_handle import write_virtual_ground_truth
+
     final: list[RecordStatus] = []
     with (
         _quiet_recorder_log(),
@@ -225,6 +231,9 @@ def record_command(  # noqa: PLR0917 - typer options
 
     Example: auscult record --rig rig.toml --subject S012 --heights-mm 300
     """
+    from recorder import RecordOptions
+    from simulator.rig_handle import open_rig
+
     x, y = _floats(chest_xy, "--chest-xy", 2)
     options = RecordOptions(
         subject_id=subject,

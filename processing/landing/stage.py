@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import open3d as o3d
 
+from formats.progress import ProgressCallback, no_progress
 from formats.targets import (
     TARGETS_FILE,
     ReviewCode,
@@ -45,10 +46,10 @@ from processing.errors import ProcessingError
 from processing.landing.run import LandingOutcome, land
 from processing.landing.sites import LandingParams
 from processing.landmarks.detect import WORKERS, LandmarkParams
-from processing.landmarks.model import Detector, LandmarkView
+from processing.landmarks.detector_kind import Detector
+from processing.landmarks.model import LandmarkView
 from processing.overlays import draw_overlay, overlay_name, write_png
-from processing.progress import ProgressCallback, no_progress
-from processing.registration_record import (
+from processing.registration.record import (
     PROCESSED_DIR,
     REGISTRATION_FILE,
     SURFACE_FILE,

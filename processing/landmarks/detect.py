@@ -27,20 +27,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from formats.progress import ProgressCallback, no_progress
 from formats.targets import ReviewCode, ReviewReason
 from processing.errors import ProcessingError
 from processing.landmarks.candidates import CandidateParams, view_detections
+from processing.landmarks.detector_kind import Detector
 from processing.landmarks.fusion import Cluster, FusionParams, cluster_detections, fuse_cluster
 from processing.landmarks.model import (
     Detection,
-    Detector,
     Landmark,
     LandmarkEstimate,
     LandmarkResult,
     LandmarkView,
 )
 from processing.landmarks.selection import GeometryPrior, select_landmarks
-from processing.progress import ProgressCallback, no_progress
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
