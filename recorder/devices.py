@@ -2,8 +2,8 @@
 
 :func:`open_devices` tries *every* device even when one fails, so the preflight can list all
 problems at once (one line each, saying what to fix), and closes what it opened when anything
-failed. :func:`describe_rig` turns what the drivers read from the hardware (models, serials,
-firmware, calibration constants) into the session's rig record.
+failed. :meth:`RigDevices.describe` collects what the drivers read from the hardware (models,
+serials, firmware, calibration constants) for the session's rig record (``rig.description``).
 
 The UR connection is opened without the RTDE IO interface: the recorder needs no speed slider,
 and ur_rtde 1.6.5's IO client aborts the process from its destructor once the controller has
@@ -19,7 +19,6 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, TypeVar
 
 from formats.errors import AuscultError
-from formats.metadata import DeviceInfo, DeviceRole, RigDescription
 from rig.daq.driver import DistanceSensor
 from rig.errors import DeviceTimeoutError
 from rig.l515.driver import L515Camera
@@ -31,7 +30,9 @@ from rig.ur.driver import UrRobot
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    from formats.metadata import DeviceInfo
     from rig.config import RigConfig
+    from rig.device import Device
     from rig.mightyzap.driver import ServoInfo
     from rig.netft.calibration import Calibration as NetFTCalibration
 
@@ -53,28 +54,28 @@ class RigDevices:
     stethoscope: Stethoscope | None
     robot_info: dict[str, str]
 
+    def connected(self) -> tuple[Device, ...]:
+        """Every connected driver, the arm first."""
+        devices: tuple[Device, ...] = (self.robot, self.camera, self.netft, self.servo, self.spring)
+        return devices if self.stethoscope is None else (*devices, self.stethoscope)
+
+    def describe(self) -> tuple[DeviceInfo, ...]:
+        """What each driver read from its device, for ``rig.description.describe_rig``."""
+        return tuple(device.describe() for device in self.connected())
+
     def close(self) -> None:
-        """Close every driver (best effort, each on its own)."""
-        for name, close in (
-            ("camera", self.camera.close),
-            ("netft", self.netft.close),
-            ("servo", self.servo.close),
-            ("daq", self.spring.close),
-            ("stethoscope", self.stethoscope.stop if self.stethoscope else None),
-            ("robot", self.robot.disconnect),
-        ):
-            if close is None:
-                continue
+        """Close every driver (best effort, each on its own), the arm last."""
+        for device in reversed(self.connected()):
             try:
-                close()
+                device.close()
             except (AuscultError, OSError, RuntimeError) as err:
-                _log.warning("closing %s: %s", name, err)
+                _log.warning("closing %s: %s", type(device).__name__, err)
 
 
 def open_devices(rig: RigConfig, *, audio: bool) -> tuple[RigDevices | None, list[str]]:
     """Connect every device; ``(devices, [])`` or ``(None, one line per failure)``."""
     failures: list[str] = []
-    opened: list[tuple[str, object]] = []
+    opened: list[tuple[str, Device]] = []
 
     robot = UrRobot(replace(rig.ur, use_io=False))
     robot_info: dict[str, str] = {}
@@ -103,14 +104,14 @@ def open_devices(rig: RigConfig, *, audio: bool) -> tuple[RigDevices | None, lis
     servo = MightyZap(rig.servo)
     servo_info = None
     try:
-        servo_info = retry_on_timeout(servo.open, what="servo")
+        servo_info = retry_on_timeout(servo.connect, what="servo")
         opened.append(("servo", servo))
     except AuscultError as err:
         failures.append(f"servo: {err}")
 
     spring = DistanceSensor(rig.daq)
     try:
-        spring.open()
+        spring.connect()
         opened.append(("daq", spring))
         retry_on_timeout(spring.read, what="distance sensor")
     except AuscultError as err:
@@ -120,7 +121,7 @@ def open_devices(rig: RigConfig, *, audio: bool) -> tuple[RigDevices | None, lis
     if audio:
         stethoscope = Stethoscope(rig.stethoscope)
         try:
-            stethoscope.start()
+            stethoscope.connect()
             opened.append(("stethoscope", stethoscope))
         except AuscultError as err:
             failures.append(f"stethoscope: {err}")
@@ -128,7 +129,7 @@ def open_devices(rig: RigConfig, *, audio: bool) -> tuple[RigDevices | None, lis
     if failures or netft_calibration is None or servo_info is None:
         for name, device in reversed(opened):
             with contextlib.suppress(AuscultError, OSError, RuntimeError):
-                _close(device)
+                device.close()
             _log.debug("closed %s after a failed preflight", name)
         return None, failures
     return (
@@ -162,115 +163,3 @@ def retry_on_timeout(call: Callable[[], T], *, what: str, attempts: int = 3) -> 
             _log.info("%s: %s; trying again (%d/%d)", what, err, attempt, attempts)
             time.sleep(0.2)
     raise AssertionError  # unreachable: the loop returns or raises
-
-
-def _close(device: object) -> None:
-    if isinstance(device, UrRobot):
-        device.disconnect()
-    elif isinstance(device, Stethoscope):
-        device.stop()
-    elif isinstance(device, L515Camera | NetFTDriver | MightyZap | DistanceSensor):
-        device.close()
-
-
-def _robot_model(info: dict[str, str]) -> str:
-    model = info.get("robot_model", "UR")
-    version = info.get("polyscope_version", "")
-    # The dashboard of an e-Series (PolyScope 5) answers "UR5" for a UR5e.
-    if version[:1].isdigit() and int(version.split(".")[0]) >= 5 and not model.endswith("e"):
-        return f"{model}e"
-    return model
-
-
-def describe_rig(rig: RigConfig, devices: RigDevices) -> RigDescription:
-    """The rig record: each device as its driver read it."""
-    info = devices.robot_info
-    version = info.get("polyscope_version", "")
-    cam = devices.camera.device_info
-    ft = devices.netft_calibration
-    servo = devices.servo_info
-    daq = rig.daq
-    entries = [
-        DeviceInfo(
-            role=DeviceRole.ROBOT,
-            model=_robot_model(info),
-            serial=info.get("serial", ""),
-            firmware=".".join(version.split(".")[:3]),
-            properties={
-                "controller_version": version,
-                "robot_model": info.get("robot_model", ""),
-                "host": rig.ur.host,
-            },
-        ),
-        DeviceInfo(
-            role=DeviceRole.CAMERA,
-            model=cam.name,
-            serial=cam.serial,
-            firmware=cam.firmware,
-            properties={
-                "depth_units_m": repr(cam.depth_units_m),
-                "backend": cam.backend,
-                "product_line": cam.product_line,
-            },
-        ),
-        DeviceInfo(
-            role=DeviceRole.FORCE_TORQUE,
-            model=ft.product_name or "ATI Net F/T",
-            serial=ft.serial,
-            firmware=ft.firmware,
-            properties={
-                "counts_per_force": repr(ft.counts_per_force),
-                "counts_per_torque": repr(ft.counts_per_torque),
-                "force_units": ft.force_unit,
-                "torque_units": ft.torque_unit,
-                "rdt_rate_hz": "" if ft.rdt_rate_hz is None else str(ft.rdt_rate_hz),
-                "calibration_from": "config override"
-                if rig.netft.has_calibration_override
-                else "device",
-                "host": rig.netft.host,
-            },
-        ),
-        DeviceInfo(
-            role=DeviceRole.SERVO,
-            model=f"MightyZap 0x{servo.model_number:04X}",
-            firmware=str(servo.firmware_version),
-            properties={
-                "servo_id": str(servo.servo_id),
-                "stroke_m": repr(rig.servo.stroke_mm / 1000.0),
-                "feedback_mode": str(servo.feedback_mode),
-                "stroke_limits_raw": (
-                    f"{servo.short_stroke_limit_raw}..{servo.long_stroke_limit_raw}"
-                ),
-                "port": rig.servo.port,
-            },
-        ),
-        DeviceInfo(
-            role=DeviceRole.DAQ,
-            model="virtual DAQ" if daq.backend == "sim" else "Digilent Analog Discovery 2",
-            serial=daq.device_serial,
-            properties={
-                "device": f"{daq.host}:{daq.port}" if daq.backend == "sim" else "dwfpy",
-                "channel": str(daq.channel),
-                "range_v": repr(daq.range_v),
-                "samples_per_read": str(daq.samples_per_read),
-                "sample_rate_hz": repr(daq.sample_rate_hz),
-            },
-        ),
-        DeviceInfo(
-            role=DeviceRole.DISTANCE_SENSOR,
-            model="Omron ZX-LD100L",
-            properties={
-                "volts_to_m": repr(daq.mm_per_volt / 1000.0),
-                "zero_compression_distance_mm": repr(daq.zero_compression_distance_mm),
-            },
-        ),
-    ]
-    if devices.stethoscope is not None:
-        entries.append(
-            DeviceInfo(
-                role=DeviceRole.STETHOSCOPE,
-                model=f"stethoscope ({rig.stethoscope.backend})",
-                properties={"sample_rate_hz": str(rig.stethoscope.sample_rate_hz)},
-            )
-        )
-    return RigDescription(name=rig.name, devices=tuple(entries))

@@ -46,7 +46,7 @@ from formats.writer import SessionWriter, calibration_transforms
 from recorder.acquisition import CameraReader, PolledStream, RobotPoller, SampleQueue
 from recorder.capture import CaptureGate
 from recorder.clock import SessionClock
-from recorder.devices import describe_rig, open_devices
+from recorder.devices import open_devices
 from recorder.encoding import EncoderPool
 from recorder.errors import PreflightError, RecorderError, ScanError
 from recorder.frames import FrameSink
@@ -58,6 +58,7 @@ from recorder.rtde_stream import RtdeStream
 from recorder.scan import ScanRoutine
 from recorder.writer_loop import Progress, WriterInputs, WriterLoop
 from rig.config_toml import rig_config_to_toml
+from rig.description import describe_rig
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -299,7 +300,7 @@ class _Recording:
             self.path,
             session=info,
             clock=anchor,
-            rig=describe_rig(self.rig, devices),
+            rig=describe_rig(self.rig, devices.describe()),
             calibration=self.rig.calibration,
             rig_toml=rig_config_to_toml(
                 self.rig, header=f"Rig config of session {self.session_id}"
@@ -453,7 +454,7 @@ class _Recording:
                 detail={
                     "routine": "scan" if opts.motion else "in place",
                     "rig": self.rig.name,
-                    "backend": devices.camera.device_info.backend,
+                    "backend": devices.camera.identity.backend,
                 },
             )
         )

@@ -16,14 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formats.events import EventKind
-from formats.metadata import (
-    ClockAnchor,
-    DeviceInfo,
-    DeviceRole,
-    RigDescription,
-    SessionInfo,
-    SessionKind,
-)
+from formats.metadata import ClockAnchor, SessionInfo, SessionKind
 from formats.reader import SessionReader
 from replay.approval import SESSION_FILE
 from replay.executor import Executor
@@ -46,6 +39,7 @@ from replay.safety import SafetyStop, Trip
 from replay.servo_bus import ServoBus
 from rig.config_toml import rig_config_to_toml
 from rig.daq.driver import DistanceSensor
+from rig.description import describe_rig
 from rig.errors import DeviceError
 from rig.l515.driver import L515Camera
 from rig.mightyzap.driver import MightyZap
@@ -102,40 +96,6 @@ def _session_record(
     return make
 
 
-def _rig_description(rig: RigConfig, ft: NetFTDriver, servo: MightyZap) -> RigDescription:
-    cal = ft.calibration
-    info = servo.info
-    return RigDescription(
-        name=rig.name,
-        devices=(
-            DeviceInfo(role=DeviceRole.ROBOT, model="UR5e", properties={"host": rig.ur.host}),
-            DeviceInfo(
-                role=DeviceRole.FORCE_TORQUE,
-                model=cal.product_name or "ATI Net F/T",
-                firmware=cal.firmware,
-                properties={
-                    "counts_per_force": f"{cal.counts_per_force:g}",
-                    "counts_per_torque": f"{cal.counts_per_torque:g}",
-                    "force_units": cal.force_unit,
-                    "torque_units": cal.torque_unit,
-                },
-            ),
-            DeviceInfo(
-                role=DeviceRole.SERVO,
-                model=f"MightyZap model {info.model_number}",
-                firmware=str(info.firmware_version),
-                properties={
-                    "servo_id": str(info.servo_id),
-                    "stroke_m": f"{rig.servo.stroke_mm / 1000:g}",
-                },
-            ),
-            DeviceInfo(role=DeviceRole.DAQ, model=rig.daq.backend, serial=rig.daq.device_serial),
-            DeviceInfo(role=DeviceRole.DISTANCE_SENSOR, model="Omron ZX-LD100L"),
-            DeviceInfo(role=DeviceRole.STETHOSCOPE, model=rig.stethoscope.backend),
-        ),
-    )
-
-
 class ReplayRig:
     """The devices, threads and log of one replay (closed in reverse order by an ExitStack)."""
 
@@ -155,9 +115,9 @@ class ReplayRig:
         """Connect the arm (TCP offset set to zero: the plan commands ``tool0``)."""
         # No RTDE IO client: replay needs no speed slider, and ur_rtde 1.6.5's IO interface
         # aborts the process from its destructor after a dropped connection.
-        robot = UrRobot(replace(self.rig.ur, watchdog_hz=0.0, use_io=False))
-        robot.connect()
-        self.stack.callback(robot.disconnect)
+        robot = self.stack.enter_context(
+            UrRobot(replace(self.rig.ur, watchdog_hz=0.0, use_io=False))
+        )
         robot.set_tcp_offset(np.eye(4))
         return robot
 
@@ -165,19 +125,11 @@ class ReplayRig:
         """The other devices, the log, every thread and monitor; the executor that uses them."""
         rig, cfg = self.rig, self.config
         self.robot = robot
-        ft = NetFTDriver(rig.netft)
-        ft.connect()
-        self.stack.callback(ft.close)
+        ft = self.stack.enter_context(NetFTDriver(rig.netft))
         ft.start_streaming()
-        sensor = DistanceSensor(rig.daq)
-        sensor.open()
-        self.stack.callback(sensor.close)
-        servo = MightyZap(rig.servo)
-        servo.open()
-        self.stack.callback(servo.close)
-        steth = Stethoscope(rig.stethoscope)
-        steth.start()
-        self.stack.callback(steth.stop)
+        sensor = self.stack.enter_context(DistanceSensor(rig.daq))
+        servo = self.stack.enter_context(MightyZap(rig.servo))
+        steth = self.stack.enter_context(Stethoscope(rig.stethoscope))
         clock = ClockAnchor.now()
         calibration = rig.daq.calibration()
         spring_max_m = (calibration.zero_compression_distance_mm - 60.0) / 1000.0
@@ -185,7 +137,7 @@ class ReplayRig:
             self.session_dir,
             session=_session_record(self.session_dir, self.prepared, self.options.operator),
             clock=clock,
-            rig=_rig_description(rig, ft, servo),
+            rig=describe_rig(rig, [d.describe() for d in (robot, ft, servo, sensor, steth)]),
             calibration=rig.calibration,
             rig_toml=rig_config_to_toml(rig, header="rig config of this replay"),
             spring_max_m=spring_max_m,

@@ -18,7 +18,7 @@ where it is built, so a bad file fails at load time with one line naming the key
 
 A virtual rig is the same config with the devices pointed at ``auscult sim up``'s endpoints
 (:meth:`RigConfig.for_virtual_rig`): UR host, camera backend ``virtual`` and its channel, F/T
-host and ports, the servo's pseudo-terminal, the DAQ's and stethoscope's ``sim`` backends.
+host and ports, the servo's pseudo-terminal, the DAQ's and stethoscope's ``virtual`` backends.
 Nothing else differs.
 """
 
@@ -336,14 +336,14 @@ class RigConfig:
             ),
             daq=replace(
                 self.daq,
-                backend="sim",
+                backend="virtual",
                 host=ready.daq.host,
                 port=ready.daq.port,
                 channel=ready.daq.channel,
             ),
             stethoscope=replace(
                 self.stethoscope,
-                backend="sim",
+                backend="virtual",
                 host=ready.stethoscope.host,
                 port=ready.stethoscope.port,
                 sample_rate_hz=ready.stethoscope.sample_rate_hz,
@@ -381,7 +381,7 @@ class RigConfig:
                     fps=cam.fps,
                 ),
                 daq=DaqConfig(
-                    backend="sim",
+                    backend="virtual",
                     spring_rate_n_per_mm=ready.calibration.spring_constant_n_per_m / 1000.0,
                 ),
                 calibration=ready.calibration,

@@ -98,20 +98,12 @@ class _Parts:
 
 def _connect(stack: ExitStack, rig: RigConfig, config: ReplayConfig) -> _Parts:
     """The arm and the end-effector with the loop, the monitors and the watchdog running."""
-    robot = UrRobot(replace(rig.ur, watchdog_hz=0.0, use_io=False))
-    robot.connect()
-    stack.callback(robot.disconnect)
+    robot = stack.enter_context(UrRobot(replace(rig.ur, watchdog_hz=0.0, use_io=False)))
     robot.set_tcp_offset(np.eye(4))
-    ft = NetFTDriver(rig.netft)
-    ft.connect()
-    stack.callback(ft.close)
+    ft = stack.enter_context(NetFTDriver(rig.netft))
     ft.start_streaming()
-    sensor = DistanceSensor(rig.daq)
-    sensor.open()
-    stack.callback(sensor.close)
-    servo = MightyZap(rig.servo)
-    servo.open()
-    stack.callback(servo.close)
+    sensor = stack.enter_context(DistanceSensor(rig.daq))
+    servo = stack.enter_context(MightyZap(rig.servo))
     bus = ServoBus(servo, state_hz=config.loop.servo_state_hz)
     stream = RobotStream(
         robot, rate_hz=config.monitors.robot_sample_hz,

@@ -26,9 +26,9 @@ class DaqConfig:
     150 µs update and the ADC's noise down by about sqrt(32)).
     """
 
-    backend: Literal["sim", "dwfpy"] = "dwfpy"
+    backend: Literal["virtual", "dwfpy"] = "dwfpy"
     host: str = "127.0.0.1"
-    """``sim`` backend: where the simulator's DAQ server listens."""
+    """``virtual`` backend: where the simulator's DAQ server listens."""
     port: int = 49160
     device_serial: str = ""
     """``dwfpy`` backend: serial number of the Analog Discovery 2 (empty: the first found)."""
@@ -44,8 +44,8 @@ class DaqConfig:
     spring_rate_n_per_mm: float = 0.9
 
     def __post_init__(self) -> None:
-        if self.backend not in ("sim", "dwfpy"):
-            raise ConfigError(f"daq.backend = {self.backend!r} must be 'sim' or 'dwfpy'")
+        if self.backend not in ("virtual", "dwfpy"):
+            raise ConfigError(f"daq.backend = {self.backend!r} must be 'virtual' or 'dwfpy'")
         _check("port", self.port, 1, 65535)
         _check("channel", self.channel, 0, 15)
         _check("range_v", self.range_v, 0.1, 50.0)

@@ -2,7 +2,7 @@
 
 Usage::
 
-    with DistanceSensor(DaqConfig(backend="sim", port=49160)) as sensor:
+    with DistanceSensor(DaqConfig(backend="virtual", port=49160)) as sensor:
         reading = sensor.read()
         print(reading.compression_m, reading.force_n)
 
@@ -15,22 +15,24 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Final, Self
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 
 from rig.daq.dwf_backend import DwfReader
 from rig.daq.sim_backend import SimDaqReader
+from rig.description import describe_daq
+from rig.device import DeviceLifecycle
 
 if TYPE_CHECKING:
     from collections.abc import Callable
-    from types import TracebackType
 
+    from formats.metadata import DeviceInfo
     from rig.daq.config import DaqConfig
     from rig.daq.reader import VoltageReader
 
 BACKENDS: Final[dict[str, Callable[[DaqConfig], VoltageReader]]] = {
-    "sim": SimDaqReader,
+    "virtual": SimDaqReader,
     "dwfpy": DwfReader,
 }
 """Every DAQ backend, by the name ``daq.backend`` uses."""
@@ -54,7 +56,7 @@ class DistanceReading:
     samples: int
 
 
-class DistanceSensor:
+class DistanceSensor(DeviceLifecycle):
     """The optical distance sensor read through a DAQ backend."""
 
     def __init__(self, config: DaqConfig, *, reader: VoltageReader | None = None) -> None:
@@ -63,7 +65,7 @@ class DistanceSensor:
         self._reader = reader if reader is not None else BACKENDS[config.backend](config)
         self._last: DistanceReading | None = None
 
-    def open(self) -> None:
+    def connect(self) -> None:
         """Open the backend."""
         self._reader.open()
 
@@ -71,17 +73,9 @@ class DistanceSensor:
         """Close the backend."""
         self._reader.close()
 
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+    def describe(self) -> DeviceInfo:
+        """The DAQ's rig-record entry (the distance sensor's is added by ``describe_rig``)."""
+        return describe_daq(self.config)
 
     def read(self) -> DistanceReading:
         """Acquire one block, average it, convert it."""

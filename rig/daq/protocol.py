@@ -50,7 +50,7 @@ class ReadRequest:
 
 
 @dataclass(frozen=True, kw_only=True)
-class DeviceInfo:
+class DaqIdentity:
     """What the server says about its virtual instrument."""
 
     channels: int
@@ -87,7 +87,7 @@ def encode_data(samples: npt.NDArray[np.float64]) -> bytes:
     return f"DATA {samples.size} {values}\n".encode("ascii")
 
 
-def encode_info(info: DeviceInfo) -> bytes:
+def encode_info(info: DaqIdentity) -> bytes:
     """The reply to ``INFO``."""
     return (
         f"INFO {PROTOCOL_NAME} {PROTOCOL_VERSION} channels={info.channels} "
@@ -118,7 +118,7 @@ def decode_data(line: bytes) -> npt.NDArray[np.float64]:
     return values
 
 
-def decode_info(line: bytes) -> DeviceInfo:
+def decode_info(line: bytes) -> DaqIdentity:
     """The instrument description of an ``INFO`` reply."""
     words = line.decode("ascii", errors="replace").split()
     if len(words) < 3 or words[:2] != ["INFO", PROTOCOL_NAME]:
@@ -130,7 +130,7 @@ def decode_info(line: bytes) -> DeviceInfo:
         )
     fields = dict(w.split("=", 1) for w in words[3:] if "=" in w)
     try:
-        return DeviceInfo(
+        return DaqIdentity(
             channels=int(fields["channels"]),
             range_v=float(fields["range_v"]),
             bits=int(fields["bits"]),

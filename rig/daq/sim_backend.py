@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from rig.daq.protocol import (
     MAX_LINE,
-    DeviceInfo,
+    DaqIdentity,
     ReadRequest,
     decode_data,
     decode_info,
@@ -30,7 +30,7 @@ class SimDaqReader:
         self._sock: socket.socket | None = None
         self._buffer = b""
         self._opened = False
-        self.info: DeviceInfo | None = None
+        self.info: DaqIdentity | None = None
 
     def open(self) -> None:
         """Connect and check that the server speaks our protocol version."""

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from rig.errors import DeviceConnectionError, DeviceError
 from rig.l515.channel import FrameChannelClient
-from rig.l515.frames import DeviceInfo
+from rig.l515.frames import CameraIdentity
 from rig.l515.modes import PRODUCT_LINE
 from rig.l515.software_device import SoftwareL515
 
@@ -47,7 +47,7 @@ class Backend(Protocol):
         """Called once the driver has started the sensors: let frames flow."""
         ...
 
-    def device_info(self, device: Any, depth_units_m: float) -> DeviceInfo:
+    def identity(self, device: Any, depth_units_m: float) -> CameraIdentity:
         """Describe the device."""
         ...
 
@@ -107,10 +107,10 @@ class DeviceBackend:
         """Nothing to do: a real device streams once its sensors start."""
         return
 
-    def device_info(self, device: Any, depth_units_m: float) -> DeviceInfo:
+    def identity(self, device: Any, depth_units_m: float) -> CameraIdentity:
         """Name, serial, firmware and product line as the device reports them."""
         rs = self._rs
-        return DeviceInfo(
+        return CameraIdentity(
             name=_info(device, rs.camera_info.name),
             serial=_info(device, rs.camera_info.serial_number),
             firmware=_info(device, rs.camera_info.firmware_version),
@@ -224,14 +224,14 @@ class VirtualBackend:
             arrival_ms=received_wall_ns / 1e6,
         )
 
-    def device_info(self, device: Any, depth_units_m: float) -> DeviceInfo:
+    def identity(self, device: Any, depth_units_m: float) -> CameraIdentity:
         """The device as the frame server describes it."""
         del device
         hello = self._client.hello
         if hello is None:
             raise DeviceError("virtual L515 is not connected")
         d = hello.device
-        return DeviceInfo(
+        return CameraIdentity(
             name=d.name,
             serial=d.serial,
             firmware=d.firmware,

@@ -20,22 +20,24 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import TYPE_CHECKING, Any, Self
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
 from formats.camera import CameraModel, DepthToColor
+from rig.description import describe_camera
+from rig.device import DeviceLifecycle
 from rig.errors import DeviceConnectionError, DeviceError, DeviceTimeoutError, MissingSdkError
 from rig.l515.backends import BACKENDS, Backend
-from rig.l515.frames import DeviceInfo, FramePair, StreamStats
+from rig.l515.frames import CameraIdentity, FramePair, StreamStats
 from rig.l515.profiles import extrinsics_from_rs, find_profile, intrinsics_from_rs
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
-    from types import TracebackType
 
+    from formats.metadata import DeviceInfo
     from rig.l515.config import L515Config
 
 logger = logging.getLogger(__name__)
@@ -81,7 +83,7 @@ def _sensor_with(device: Any, stream: Any) -> Any:
     )
 
 
-class L515Camera:
+class L515Camera(DeviceLifecycle):
     """One L515 (real, virtual or played back). Not thread-safe: read from one thread.
 
     Parameters
@@ -98,7 +100,7 @@ class L515Camera:
         self._sensors: list[Any] = []
         self._syncer: Any = None
         self._camera_model: CameraModel | None = None
-        self._device_info: DeviceInfo | None = None
+        self._identity: CameraIdentity | None = None
         self._mm_per_count = 1.0
         self._color_is_rgb = False
         self._domain = "unknown"
@@ -113,7 +115,7 @@ class L515Camera:
 
     # -- lifecycle ------------------------------------------------------------------------------
 
-    def connect(self) -> DeviceInfo:
+    def connect(self) -> CameraIdentity:
         """Open the device, choose the profiles, read calibration, start streaming."""
         if self._backend is not None:
             raise DeviceError("L515 driver is already connected; close() it first")
@@ -131,18 +133,18 @@ class L515Camera:
         except BaseException:
             self.close()
             raise
-        assert self._device_info is not None
+        assert self._identity is not None
         logger.info(
             "L515 %s (%s, firmware %s) via %s: depth %dx%d, colour %dx%d @ %d fps",
-            self._device_info.serial,
-            self._device_info.name,
-            self._device_info.firmware,
+            self._identity.serial,
+            self._identity.name,
+            self._identity.firmware,
             backend.name,
             *self.config.depth_resolution,
             *self.config.color_resolution,
             self.config.fps,
         )
-        return self._device_info
+        return self._identity
 
     def _start_sensors(self, rs: Any, device: Any, backend: Backend) -> None:
         depth_sensor = _sensor_with(device, rs.stream.depth)
@@ -177,7 +179,7 @@ class L515Camera:
             depth_to_color=DepthToColor(T_color_depth=T_color_depth),
             depth_scale_m=0.001,
         )
-        self._device_info = backend.device_info(device, units)
+        self._identity = backend.identity(device, units)
         self._syncer = rs.syncer(self.config.frame_queue_size)
         for sensor, profile in ((depth_sensor, depth_profile), (color_sensor, color_profile)):
             sensor.open(profile)
@@ -199,18 +201,6 @@ class L515Camera:
             self._backend.close()
             self._backend = None
 
-    def __enter__(self) -> Self:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     # -- what the device said -------------------------------------------------------------------
 
     @property
@@ -224,11 +214,15 @@ class L515Camera:
         return self._camera_model
 
     @property
-    def device_info(self) -> DeviceInfo:
+    def identity(self) -> CameraIdentity:
         """Name, serial, firmware and depth unit of the connected device."""
-        if self._device_info is None:
+        if self._identity is None:
             raise DeviceError("L515 driver is not connected; call connect() first")
-        return self._device_info
+        return self._identity
+
+    def describe(self) -> DeviceInfo:
+        """The camera's rig-record entry, from its identity."""
+        return describe_camera(self.identity)
 
     def stats(self) -> StreamStats:
         """Pairs delivered, frames discarded unpaired, and counter gaps per stream."""

@@ -13,7 +13,7 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True, kw_only=True)
-class DeviceInfo:
+class CameraIdentity:
     """Who produced the frames, as the device reports it (recorded in the session's rig record)."""
 
     name: str

@@ -25,7 +25,7 @@ from rig.l515.profiles import extrinsics_to_rs, intrinsics_to_rs
 
 if TYPE_CHECKING:
     from formats.camera import CameraModel
-    from rig.l515.frames import DeviceInfo
+    from rig.l515.frames import CameraIdentity
 
 
 class SoftwareL515:
@@ -37,14 +37,14 @@ class SoftwareL515:
         The imported ``pyrealsense2``.
     camera : CameraModel
         Intrinsics, extrinsic, and ``depth_scale_m`` = the device's Z16 unit.
-    device : DeviceInfo
+    device : CameraIdentity
         Name, serial, firmware and product line to register.
     fps : int
         Frame rate of both stream profiles.
 
     """
 
-    def __init__(self, rs: Any, camera: CameraModel, *, device: DeviceInfo, fps: int) -> None:
+    def __init__(self, rs: Any, camera: CameraModel, *, device: CameraIdentity, fps: int) -> None:
         self._rs = rs
         self.camera = camera
         self.device = rs.software_device()

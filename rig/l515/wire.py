@@ -38,7 +38,7 @@ import numpy.typing as npt
 from formats.camera import CameraIntrinsics, CameraModel, DepthToColor
 from formats.errors import AuscultError
 from rig.errors import DeviceError
-from rig.l515.frames import DeviceInfo
+from rig.l515.frames import CameraIdentity
 
 MAGIC = b"L5FC"
 VERSION = 1
@@ -73,7 +73,7 @@ class Header:
 class Hello:
     """What the server says once per connection: the device and its stream profiles."""
 
-    device: DeviceInfo
+    device: CameraIdentity
     fps: int
     camera: CameraModel
     """Both sensors' intrinsics and the extrinsic; ``depth_scale_m`` = the device's Z16 unit."""
@@ -199,7 +199,7 @@ def decode_hello(meta: bytes | bytearray | memoryview) -> Hello:
         units = float(d["depth_units_m"])
         fps = int(d["fps"])
         T = np.asarray(d["T_color_depth"], dtype=np.float64)
-        device = DeviceInfo(
+        device = CameraIdentity(
             name=str(dev["name"]),
             serial=str(dev["serial"]),
             firmware=str(dev["firmware"]),

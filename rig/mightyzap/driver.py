@@ -8,7 +8,7 @@ Usage::
         if state.overload:
             servo.restart()
 
-Writes follow the servo's feedback mode, read from register 0x10 at open: in the default mode 1
+Writes follow the servo's feedback mode, read from register 0x10 at connect: in the default mode 1
 only load-data (and echo) commands are answered, so a goal write is fire-and-forget and costs
 only the 10 bytes on the wire (1.7 ms at 57600 baud), which is what lets a spring loop run at
 200 Hz on this bus. Every reply's ERROR byte is kept: ``last_error`` / ``overloaded`` tell a
@@ -25,8 +25,10 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, Self
+from typing import TYPE_CHECKING, Protocol
 
+from rig.description import describe_servo
+from rig.device import DeviceLifecycle
 from rig.errors import DeviceConnectionError, DeviceError, DeviceTimeoutError
 from rig.mightyzap.protocol import (
     REGISTER_WIDTH,
@@ -50,8 +52,7 @@ from rig.mightyzap.protocol import (
 )
 
 if TYPE_CHECKING:
-    from types import TracebackType
-
+    from formats.metadata import DeviceInfo
     from rig.mightyzap.config import MightyZapConfig
 
 logger = logging.getLogger(__name__)
@@ -141,7 +142,7 @@ class SerialTransport:
 
 @dataclass(frozen=True, kw_only=True)
 class ServoInfo:
-    """What the servo says about itself at open."""
+    """What the servo says about itself at connect."""
 
     servo_id: int
     model_number: int
@@ -171,7 +172,7 @@ class ServoState:
     """Motor operating rate (duty) as a fraction, 0..1 (register 0x90 scaled 0..1023)."""
 
 
-class MightyZap:
+class MightyZap(DeviceLifecycle):
     """One MightyZap servo. Thread-safe: transactions on the half-duplex bus are serialised."""
 
     def __init__(self, config: MightyZapConfig, *, transport: ByteTransport | None = None) -> None:
@@ -189,7 +190,7 @@ class MightyZap:
 
     # -- lifecycle ------------------------------------------------------------------------------
 
-    def open(self) -> ServoInfo:
+    def connect(self) -> ServoInfo:
         """Open the port, find the servo and read its settings."""
         if self._transport is None:
             self._transport = SerialTransport(
@@ -220,23 +221,15 @@ class MightyZap:
             self._transport.close()
             self._transport = None
 
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+    def describe(self) -> DeviceInfo:
+        """The servo's rig-record entry, from the registers read at connect."""
+        return describe_servo(self.info, self.config)
 
     @property
     def info(self) -> ServoInfo:
-        """Settings read at open (or after the last restart)."""
+        """Settings read at connect (or after the last restart)."""
         if self._info is None:
-            raise DeviceError("servo is not open; call open() first")
+            raise DeviceError("servo is not connected; call connect() first")
         return self._info
 
     @property
@@ -410,7 +403,7 @@ class MightyZap:
         """Send ``command``; when ``data_length`` is given, wait for a reply carrying that much."""
         transport = self._transport
         if transport is None:
-            raise DeviceError("servo is not open; call open() first")
+            raise DeviceError("servo is not connected; call connect() first")
         packet = encode_command(command)
         with self._lock:
             transport.discard_input()

@@ -24,11 +24,13 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple, Self
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
+from rig.description import describe_netft
+from rig.device import DeviceLifecycle
 from rig.errors import DeviceConnectionError, DeviceError, DeviceTimeoutError
 from rig.netft.calibration import CALIBRATION_PATH, Calibration, parse_calibration_page
 from rig.netft.protocol import (
@@ -44,8 +46,8 @@ from rig.netft.protocol import (
 
 if TYPE_CHECKING:
     from collections.abc import Callable
-    from types import TracebackType
 
+    from formats.metadata import DeviceInfo
     from rig.netft.config import NetFTConfig
 
 logger = logging.getLogger(__name__)
@@ -104,7 +106,7 @@ class NetFTHealth:
         return self.lost / expected if expected else 0.0
 
 
-class NetFTDriver:
+class NetFTDriver(DeviceLifecycle):
     """Client of one Net F/T sensor. Thread-safe; use as a context manager."""
 
     def __init__(
@@ -178,17 +180,9 @@ class NetFTDriver:
         self._sock = None
         self._thread = None
 
-    def __enter__(self) -> Self:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+    def describe(self) -> DeviceInfo:
+        """The sensor's rig-record entry, from the calibration read at connect."""
+        return describe_netft(self.calibration, self.config)
 
     @property
     def calibration(self) -> Calibration:

@@ -20,11 +20,11 @@ def _check(name: str, value: object, low: float, high: float) -> None:
 class StethoscopeConfig:
     """Which audio input, and how audio is chunked (44.1 kHz, 16-bit mono, as the authors)."""
 
-    backend: Literal["sounddevice", "sim"] = "sounddevice"
+    backend: Literal["sounddevice", "virtual"] = "sounddevice"
     device: str = ""
     """``sounddevice``: input device name (substring) or index; empty for the default input."""
     host: str = "127.0.0.1"
-    """``sim``: where the simulator's audio server listens."""
+    """``virtual``: where the simulator's audio server listens."""
     port: int = 49170
     sample_rate_hz: int = 44100
     chunk_frames: int = 1024
@@ -34,9 +34,9 @@ class StethoscopeConfig:
     timeout_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.backend not in ("sounddevice", "sim"):
+        if self.backend not in ("sounddevice", "virtual"):
             raise ConfigError(
-                f"stethoscope.backend = {self.backend!r} must be 'sounddevice' or 'sim'"
+                f"stethoscope.backend = {self.backend!r} must be 'sounddevice' or 'virtual'"
             )
         _check("port", self.port, 1, 65535)
         _check("sample_rate_hz", self.sample_rate_hz, 8000, 192_000)

@@ -2,11 +2,11 @@
 
 Usage::
 
-    with Stethoscope(StethoscopeConfig(backend="sim", port=49170)) as steth:
+    with Stethoscope(StethoscopeConfig(backend="virtual", port=49170)) as steth:
         clip = steth.record(5.0)            # the authors' 5 s per site
         print(clip.missing_samples, estimate_snr_db(clip.samples, clip.sample_rate_hz))
 
-Chunk indices are rebased so the stream starts at 0 when :meth:`Stethoscope.start` is called;
+Chunk indices are rebased so the stream starts at 0 when :meth:`Stethoscope.connect` is called;
 a jump between chunks is audio lost on the way (``health().dropped_samples``), never hidden.
 """
 
@@ -16,28 +16,30 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Final, Self
+from typing import TYPE_CHECKING, Final
 
+from rig.description import describe_stethoscope
+from rig.device import DeviceLifecycle
 from rig.errors import DeviceError, DeviceTimeoutError
 from rig.stethoscope.chunks import AudioChunk, AudioClip, assemble
 from rig.stethoscope.sources import AudioSource, SimAudioSource, SoundDeviceSource
 
 if TYPE_CHECKING:
     from collections.abc import Callable
-    from types import TracebackType
 
+    from formats.metadata import DeviceInfo
     from rig.stethoscope.config import StethoscopeConfig
 
 BACKENDS: Final[dict[str, Callable[[StethoscopeConfig], AudioSource]]] = {
     "sounddevice": SoundDeviceSource,
-    "sim": SimAudioSource,
+    "virtual": SimAudioSource,
 }
 """Every audio backend, by the name ``stethoscope.backend`` uses."""
 
 
 @dataclass(frozen=True, kw_only=True)
 class AudioHealth:
-    """Accounting of the stream since :meth:`Stethoscope.start`."""
+    """Accounting of the stream since :meth:`Stethoscope.connect`."""
 
     chunks: int
     samples: int
@@ -49,7 +51,7 @@ class AudioHealth:
     """Time since the last chunk arrived."""
 
 
-class Stethoscope:
+class Stethoscope(DeviceLifecycle):
     """Audio input of the stethoscope. Thread-safe; use as a context manager."""
 
     def __init__(self, config: StethoscopeConfig, *, source: AudioSource | None = None) -> None:
@@ -71,29 +73,21 @@ class Stethoscope:
         self._last_arrival: int | None = None
         self._queue.clear()
 
-    def start(self) -> None:
-        """Start acquiring."""
+    def connect(self) -> None:
+        """Open the audio input and start acquiring (an input has no idle connected state)."""
         with self._lock:
             self._reset()
         self._source.start(self._on_chunk)
         self._running = True
 
-    def stop(self) -> None:
-        """Stop acquiring."""
+    def close(self) -> None:
+        """Stop acquiring and release the input."""
         self._source.stop()
         self._running = False
 
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
+    def describe(self) -> DeviceInfo:
+        """The stethoscope's rig-record entry."""
+        return describe_stethoscope(self.config)
 
     def _on_chunk(self, chunk: AudioChunk) -> None:
         with self._arrived:
@@ -136,7 +130,7 @@ class Stethoscope:
     def record(self, duration_s: float) -> AudioClip:
         """Audio from now for ``duration_s`` (queued older chunks are discarded first)."""
         if not self._running:
-            raise DeviceError("stethoscope is not started; call start() first")
+            raise DeviceError("stethoscope is not connected; call connect() first")
         self.drain()
         wanted = round(duration_s * self.config.sample_rate_hz)
         chunks: list[AudioChunk] = []
@@ -153,7 +147,7 @@ class Stethoscope:
         return assemble(chunks, max_samples=wanted)
 
     def health(self) -> AudioHealth:
-        """Counters since start."""
+        """Counters since connect."""
         with self._lock:
             age = (
                 None

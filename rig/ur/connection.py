@@ -16,19 +16,22 @@ import logging
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple, Self
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from formats.geometry import pose_vector_to_matrix
+from rig.description import describe_robot
+from rig.device import DeviceLifecycle
 from rig.errors import DeviceConnectionError, DeviceError, MissingSdkError
 from rig.ur.states import RobotMode, RuntimeState, SafetyMode
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
-    from types import ModuleType, TracebackType
+    from types import ModuleType
 
     from formats.geometry import Matrix, Vector
+    from formats.metadata import DeviceInfo
     from rig.ur.config import UrConfig
 
 _log = logging.getLogger(__name__)
@@ -105,7 +108,7 @@ class RtdeSample(NamedTuple):
     speed_scaling: float
 
 
-class UrConnection:
+class UrConnection(DeviceLifecycle):
     """The four ur_rtde clients of one controller, and read-only access to its state."""
 
     def __init__(self, config: UrConfig) -> None:
@@ -135,7 +138,7 @@ class UrConnection:
             self._dashboard = sdk["dashboard_client"].DashboardClient(host)
             self._dashboard.connect(int(self.config.dashboard_timeout_s * 1000))
         except (RuntimeError, ValueError) as err:  # pybind11's mapping of the C++ exceptions
-            self.disconnect()
+            self.close()
             raise DeviceConnectionError(
                 f"UR controller at {host}: cannot connect ({err}); check that it is on, "
                 "reachable and in remote control (or that the virtual rig serves this address)"
@@ -146,7 +149,7 @@ class UrConnection:
     def _on_connected(self) -> None:
         """Hook for what a subclass sets up once connected."""
 
-    def disconnect(self) -> None:
+    def close(self) -> None:
         """Stop the control script and close every connection (safe to call twice)."""
         control, self._control = self._control, None
         if control is not None:
@@ -171,7 +174,7 @@ class UrConnection:
 
         Opened on demand, never held: ur_rtde's ``RTDEIOInterface`` throws from its destructor
         once its connection has dropped, which aborts the whole process (seen with ur-rtde
-        1.6.5). A short-lived one is only ever destroyed after a clean ``disconnect()``.
+        1.6.5). A short-lived one is only ever destroyed after a clean ``close()``.
         """
         if not self.config.use_io:
             raise DeviceError("this needs the RTDE IO interface (ur.use_io = true)")
@@ -193,7 +196,7 @@ class UrConnection:
 
     def reconnect(self) -> None:
         """New client objects after a lost connection (a closed ur_rtde client stays closed)."""
-        self.disconnect()
+        self.close()
         self.connect()
 
     @property
@@ -218,18 +221,6 @@ class UrConnection:
                 "then reconnect()"
             )
         return self._control, self._receive
-
-    def __enter__(self) -> Self:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.disconnect()
 
     # --- state ------------------------------------------------------------------------------
 
@@ -337,6 +328,10 @@ class UrConnection:
             except (RuntimeError, AttributeError) as err:
                 _log.info("UR dashboard %s not answered: %s", query, err)
         return out
+
+    def describe(self) -> DeviceInfo:
+        """The arm's rig-record entry, from the dashboard's answers."""
+        return describe_robot(self.controller_info(), self.config)
 
     def is_program_running(self) -> bool:
         """Whether the control script runs (commands are accepted)."""

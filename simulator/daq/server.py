@@ -24,8 +24,8 @@ import numpy as np
 from formats.errors import AuscultError
 from rig.daq.protocol import (
     MAX_LINE,
+    DaqIdentity,
     DaqProtocolError,
-    DeviceInfo,
     decode_request,
     encode_data,
     encode_error,
@@ -155,7 +155,7 @@ class DaqServer:
         except DaqProtocolError as err:
             return encode_error(str(err))
         if request is None:
-            info = DeviceInfo(
+            info = DaqIdentity(
                 channels=len(self._sources), range_v=self.config.range_v, bits=self.config.bits
             )
             return encode_info(info)

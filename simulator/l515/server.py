@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Self
 
-from rig.l515.frames import DeviceInfo
+from rig.l515.frames import CameraIdentity
 from rig.l515.modes import PRODUCT_LINE, PRODUCT_NAME
 from rig.l515.wire import (
     BYE_MESSAGE,
@@ -46,9 +46,9 @@ _CLIENT_QUEUE = 2
 _SEND_BUFFER = 8 << 20
 
 
-def virtual_device_info(serial: str = "f0515000") -> DeviceInfo:
+def virtual_device_info(serial: str = "f0515000") -> CameraIdentity:
     """How the virtual L515 describes itself (firmware marks it as simulated)."""
-    return DeviceInfo(
+    return CameraIdentity(
         name=PRODUCT_NAME,
         serial=serial,
         firmware="1.5.8.1-virtual",
@@ -141,7 +141,7 @@ class L515FrameServer:
         ``tcp://127.0.0.1:0`` (port 0: any free port) or ``unix:PATH``.
     fps : int
         Delivery rate.
-    device : DeviceInfo, optional
+    device : CameraIdentity, optional
         What HELLO says about the device (default :func:`virtual_device_info`).
 
     """
@@ -152,7 +152,7 @@ class L515FrameServer:
         *,
         endpoint: str = "tcp://127.0.0.1:0",
         fps: int = 30,
-        device: DeviceInfo | None = None,
+        device: CameraIdentity | None = None,
     ) -> None:
         self.source = source
         self._requested = parse_endpoint(endpoint)

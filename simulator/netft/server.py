@@ -69,6 +69,21 @@ def zero_wrench() -> npt.NDArray[np.float64]:
     return np.zeros(6)
 
 
+def served_calibration(config: NetFTSimConfig) -> Calibration:
+    """What the virtual sensor's calibration page says (the driver reads exactly this)."""
+    return Calibration(
+        counts_per_force=config.counts_per_force,
+        counts_per_torque=config.counts_per_torque,
+        force_unit=config.force_unit,
+        torque_unit=config.torque_unit,
+        product_name=config.product_name,
+        serial=config.serial,
+        firmware=config.firmware,
+        rdt_rate_hz=round(config.rate_hz),
+        rdt_buffer_size=config.buffer_size,
+    )
+
+
 class _CalibrationHandler(BaseHTTPRequestHandler):
     server: _CalibrationHTTPServer
 
@@ -235,17 +250,7 @@ class NetFTServer:
         with self._lock:
             bias = tuple(int(b) for b in self._bias_counts)
         return render_calibration_page(
-            Calibration(
-                counts_per_force=cfg.counts_per_force,
-                counts_per_torque=cfg.counts_per_torque,
-                force_unit=cfg.force_unit,
-                torque_unit=cfg.torque_unit,
-                product_name=cfg.product_name,
-                serial=cfg.serial,
-                firmware=cfg.firmware,
-                rdt_rate_hz=round(cfg.rate_hz),
-                rdt_buffer_size=cfg.buffer_size,
-            ),
+            served_calibration(cfg),
             internal_rate_hz=round(cfg.internal_rate_hz),
             max_ratings=cfg.ranges,
             bias_counts=(bias[0], bias[1], bias[2], bias[3], bias[4], bias[5]),

@@ -4,17 +4,27 @@ A live recording takes both from the drivers: the serials and firmware each devi
 the rig config pointed at the running simulator (``RigConfig.for_virtual_rig``). Offline there is
 no running simulator, so the ready file it would write is composed from the ``SimConfig`` (the
 configured ports and the servo's pseudo-terminal name) and handed to the same
-``RigConfig.for_virtual_rig``; the device list is what each virtual device says about itself.
+``RigConfig.for_virtual_rig``; the device list is what each virtual device says about itself,
+formatted by ``rig.description`` as the drivers' ``describe()`` formats it.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Final
 
-from formats.metadata import DeviceInfo, DeviceRole, RigDescription
 from rig.config import RigConfig
 from rig.config_toml import rig_config_to_toml
-from rig.l515.modes import PRODUCT_NAME
+from rig.description import (
+    describe_camera,
+    describe_daq,
+    describe_netft,
+    describe_rig,
+    describe_robot,
+    describe_servo,
+    describe_stethoscope,
+)
+from rig.mightyzap.driver import ServoInfo
+from rig.mightyzap.protocol import Register
 from rig.ready_file import (
     CameraEndpoint,
     DaqEndpoint,
@@ -26,9 +36,11 @@ from rig.ready_file import (
     UrEndpoint,
 )
 from simulator.l515.server import virtual_device_info
+from simulator.mightyzap.model import ServoModel
+from simulator.netft.server import served_calibration
 
 if TYPE_CHECKING:
-    from formats.metadata import Calibration
+    from formats.metadata import Calibration, RigDescription
     from simulator.config import SimConfig
 
 SERVO_PTY: Final = "/dev/pts/virtual-servo"
@@ -91,69 +103,36 @@ def virtual_rig_toml(rig: RigConfig) -> str:
 
 
 def virtual_rig_description(config: SimConfig, rig: RigConfig) -> RigDescription:
-    """The devices as the drivers would read them from the virtual rig."""
-    ur, ft, servo = config.ur, config.netft, config.servo
-    camera = virtual_device_info(config.camera.serial)
+    """The rig record a recording on this virtual rig writes: each virtual device's answers.
+
+    The values are what the drivers read from the running simulator (the dashboard's replies,
+    the frame server's HELLO, the calibration page, the servo's registers), passed through the
+    same ``rig.description`` functions as the drivers' ``describe()``.
+    """
+    ur = config.ur
     major, minor, bugfix, build = ur.version
-    return RigDescription(
-        name=rig.name,
-        devices=(
-            DeviceInfo(
-                role=DeviceRole.ROBOT,
-                model="UR5e",
-                serial=ur.serial_number,
-                firmware=f"{major}.{minor}.{bugfix}",
-                properties={
-                    "controller_version": f"{major}.{minor}.{bugfix}.{build}",
-                    "robot_model": ur.robot_model,
-                },
-            ),
-            DeviceInfo(
-                role=DeviceRole.CAMERA,
-                model=PRODUCT_NAME,
-                serial=camera.serial,
-                firmware=camera.firmware,
-                properties={"depth_units_m": repr(camera.depth_units_m), "backend": "virtual"},
-            ),
-            DeviceInfo(
-                role=DeviceRole.FORCE_TORQUE,
-                model=ft.product_name,
-                serial=ft.serial,
-                firmware=ft.firmware,
-                properties={
-                    "counts_per_force": repr(ft.counts_per_force),
-                    "counts_per_torque": repr(ft.counts_per_torque),
-                    "force_units": ft.force_unit,
-                    "torque_units": ft.torque_unit,
-                },
-            ),
-            DeviceInfo(
-                role=DeviceRole.SERVO,
-                model=f"MightyZap 0x{servo.model_number:04X}",
-                firmware=str(servo.firmware_version),
-                properties={
-                    "servo_id": str(servo.servo_id),
-                    "stroke_m": repr(rig.servo.stroke_mm / 1000.0),
-                },
-            ),
-            DeviceInfo(
-                role=DeviceRole.DAQ,
-                model="virtual DAQ",
-                properties={
-                    "device": f"{rig.daq.host}:{rig.daq.port}",
-                    "range_v": repr(config.daq.range_v),
-                    "bits": str(config.daq.bits),
-                },
-            ),
-            DeviceInfo(
-                role=DeviceRole.DISTANCE_SENSOR,
-                model="ZX-LD100L (virtual)",
-                properties={"volts_to_m": "0.01"},
-            ),
-            DeviceInfo(
-                role=DeviceRole.STETHOSCOPE,
-                model="virtual stethoscope",
-                properties={"sample_rate_hz": str(config.stethoscope.sample_rate_hz)},
-            ),
+    controller = {
+        "polyscope_version": f"{major}.{minor}.{bugfix}.{build}",
+        "serial": ur.serial_number,
+        "robot_model": ur.robot_model,
+    }
+    servo = ServoModel(config.servo)
+    registers = ServoInfo(
+        servo_id=servo.servo_id,
+        model_number=servo.register(Register.MODEL_NUMBER),
+        firmware_version=servo.register(Register.FIRMWARE_VERSION),
+        feedback_mode=servo.register(Register.FEEDBACK_MODE),
+        short_stroke_limit_raw=servo.register(Register.SHORT_STROKE_LIMIT),
+        long_stroke_limit_raw=servo.register(Register.LONG_STROKE_LIMIT),
+    )
+    return describe_rig(
+        rig,
+        (
+            describe_robot(controller, rig.ur),
+            describe_camera(virtual_device_info(config.camera.serial)),
+            describe_netft(served_calibration(config.netft), rig.netft),
+            describe_servo(registers, rig.servo),
+            describe_daq(rig.daq),
+            describe_stethoscope(rig.stethoscope),
         ),
     )

@@ -162,9 +162,9 @@ def test_the_virtual_rig_changes_only_the_endpoints(tmp_path: Path) -> None:
     )
     assert virtual.netft == replace(real.netft, host="127.0.0.42", http_port=49180)
     assert virtual.servo == replace(real.servo, port="/dev/pts/7")
-    assert virtual.daq == replace(real.daq, backend="sim", host="127.0.0.42", port=49160)
+    assert virtual.daq == replace(real.daq, backend="virtual", host="127.0.0.42", port=49160)
     assert virtual.stethoscope == replace(
-        real.stethoscope, backend="sim", host="127.0.0.42", port=49170
+        real.stethoscope, backend="virtual", host="127.0.0.42", port=49170
     )
     assert (virtual.name, virtual.calibration, virtual.safety) == (
         real.name,

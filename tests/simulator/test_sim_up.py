@@ -73,9 +73,9 @@ def test_the_rig_config_differs_from_a_real_one_only_in_the_endpoints(
     assert virtual.camera == replace(
         real.camera, backend="virtual", endpoint=ready.camera.endpoint, serial=ready.camera.serial
     )
-    assert virtual.daq == replace(real.daq, backend="sim", host=ready.daq.host, port=ready.daq.port)
+    assert virtual.daq == replace(real.daq, backend="virtual", host=ready.daq.host, port=ready.daq.port)
     assert virtual.stethoscope == replace(
-        real.stethoscope, backend="sim", host=ready.stethoscope.host, port=ready.stethoscope.port
+        real.stethoscope, backend="virtual", host=ready.stethoscope.host, port=ready.stethoscope.port
     )
     assert virtual.calibration == real.calibration
     assert virtual.safety == real.safety
@@ -113,7 +113,7 @@ def test_every_device_answers_its_real_client(
         assert chunk.samples.dtype == np.int16
     with L515Camera(cfg.camera) as camera:
         pair = camera.read(timeout_s=10.0)
-        info = camera.device_info
+        info = camera.identity
     assert info.serial == virtual_rig.ready.camera.serial
     assert pair.depth_mm.shape == (768, 1024)
     assert pair.color_bgr.shape == (720, 1280, 3)

@@ -97,7 +97,7 @@ def test_a_second_instance_a_contact_stop_and_a_clean_ctrl_c(
             contact = second.side.state()["contact"]["force_n"]
             assert contact > 10.0
             assert float(np.linalg.norm(robot.tcp_force()[:3])) == pytest.approx(contact, abs=0.5)
-            robot.disconnect()
+            robot.close()
     finally:
         code = second.stop()
     assert code == 0

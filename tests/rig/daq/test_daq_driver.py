@@ -45,12 +45,14 @@ def test_calibration_validation() -> None:
 
 
 def test_config_from_toml_and_validation() -> None:
-    table = tomllib.loads('[daq]\nbackend = "sim"\nport = 5000\nsamples_per_read = 8\n')["daq"]
+    table = tomllib.loads('[daq]\nbackend = "virtual"\nport = 5000\nsamples_per_read = 8\n')["daq"]
     cfg = DaqConfig.from_toml(table)
-    assert (cfg.backend, cfg.port, cfg.samples_per_read) == ("sim", 5000, 8)
+    assert (cfg.backend, cfg.port, cfg.samples_per_read) == ("virtual", 5000, 8)
     assert cfg.acquisition_s == pytest.approx(8 / 100_000)
     with pytest.raises(ConfigError, match="backend"):
         DaqConfig(backend="nidaq")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="'sim' must be 'virtual' or 'dwfpy'"):
+        DaqConfig.from_toml({"backend": "sim"})  # the simulator's backend has one name
     with pytest.raises(ConfigError, match="unknown daq config keys"):
         DaqConfig.from_toml({"rate": 1})
     with pytest.raises(ConfigError, match="zero_compression"):
@@ -58,7 +60,7 @@ def test_config_from_toml_and_validation() -> None:
 
 
 def test_backends_are_an_explicit_map() -> None:
-    assert {"sim": SimDaqReader, "dwfpy": DwfReader} == BACKENDS
+    assert {"virtual": SimDaqReader, "dwfpy": DwfReader} == BACKENDS
 
 
 class ScriptedReader:

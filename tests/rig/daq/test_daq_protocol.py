@@ -8,7 +8,7 @@ from hypothesis.extra.numpy import arrays
 
 from rig.daq.protocol import (
     DaqProtocolError,
-    DeviceInfo,
+    DaqIdentity,
     ReadRequest,
     decode_data,
     decode_info,
@@ -46,7 +46,7 @@ def test_data_round_trip_to_a_microvolt(samples: np.ndarray) -> None:
 
 
 def test_info_round_trip() -> None:
-    info = DeviceInfo(channels=2, range_v=25.0, bits=14)
+    info = DaqIdentity(channels=2, range_v=25.0, bits=14)
     assert decode_info(encode_info(info).rstrip(b"\n")) == info
 
 

@@ -38,7 +38,7 @@ def _bag_config(path: Path, **kwargs: object) -> L515Config:
 
 def test_real_d435_recording_plays_through_the_driver(shared_data: Path) -> None:
     with L515Camera(_bag_config(shared_data / BAG)) as cam:
-        info = cam.device_info
+        info = cam.identity
         model = cam.camera_model
         pairs = list(cam.frames())
         stats = cam.stats()

@@ -76,7 +76,7 @@ def test_frames_in_equal_frames_out(looped: tuple[L515FrameServer, list[NoisyFra
     server, frames = looped
     with L515Camera(_config(str(server.endpoint))) as cam:
         pairs = [cam.read() for _ in range(7)]
-        info = cam.device_info
+        info = cam.identity
     assert info.serial == "f0515000"
     assert info.backend == "virtual"
     assert info.depth_units_m == pytest.approx(0.00025)

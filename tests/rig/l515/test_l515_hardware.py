@@ -10,7 +10,7 @@ from rig.l515.driver import L515Camera
 @pytest.mark.hardware
 def test_real_l515_streams_30_fps_with_its_factory_calibration() -> None:
     with L515Camera(L515Config()) as cam:  # serial from $AUSCULT_L515_SERIAL
-        info = cam.device_info
+        info = cam.identity
         model = cam.camera_model
         pairs = [cam.read() for _ in range(61)]
         stats = cam.stats()

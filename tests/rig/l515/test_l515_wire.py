@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from formats.camera import CameraIntrinsics, CameraModel, DepthToColor
 from formats.geometry import make_transform, rotvec_to_matrix
-from rig.l515.frames import DeviceInfo
+from rig.l515.frames import CameraIdentity
 from rig.l515.wire import (
     BYE_MESSAGE,
     HEADER_SIZE,
@@ -46,7 +46,7 @@ def _hello() -> Hello:
     )
     T = make_transform(rotvec_to_matrix([0.001, -0.002, 0.0005]), [0.0145, 0.0002, 0.004])
     return Hello(
-        device=DeviceInfo(
+        device=CameraIdentity(
             name="Intel RealSense L515",
             serial="f0515000",
             firmware="1.5.8.1",

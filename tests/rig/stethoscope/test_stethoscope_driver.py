@@ -129,7 +129,7 @@ def test_full_queue_drops_the_oldest() -> None:
 def test_record_collects_exactly_the_duration_with_gaps_zero_filled() -> None:
     source = ScriptedSource()
     steth = Stethoscope(StethoscopeConfig(), source=source)
-    steth.start()
+    steth.connect()
 
     def feed() -> None:
         time.sleep(0.05)  # record() has drained the queue and waits by now
@@ -140,7 +140,7 @@ def test_record_collects_exactly_the_duration_with_gaps_zero_filled() -> None:
     thread.start()
     clip = steth.record(441 / RATE)
     thread.join()
-    steth.stop()
+    steth.close()
     assert clip.samples.size == 441
     assert clip.missing_samples == 100
     np.testing.assert_array_equal(np.flatnonzero(clip.samples == 0), np.arange(200, 300))
@@ -155,17 +155,19 @@ def test_read_times_out_clearly() -> None:
 
 
 def test_config_from_toml() -> None:
-    table = tomllib.loads('[stethoscope]\nbackend = "sim"\nport = 5100\n')["stethoscope"]
+    table = tomllib.loads('[stethoscope]\nbackend = "virtual"\nport = 5100\n')["stethoscope"]
     cfg = StethoscopeConfig.from_toml(table)
-    assert (cfg.backend, cfg.port, cfg.sample_rate_hz) == ("sim", 5100, 44100)
+    assert (cfg.backend, cfg.port, cfg.sample_rate_hz) == ("virtual", 5100, 44100)
     with pytest.raises(ConfigError, match="backend"):
         StethoscopeConfig(backend="alsa")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="'sim' must be 'sounddevice' or 'virtual'"):
+        StethoscopeConfig.from_toml({"backend": "sim"})  # the simulator's backend has one name
     with pytest.raises(ConfigError, match="unknown stethoscope"):
         StethoscopeConfig.from_toml({"rate": 8000})
 
 
 def test_backends_are_an_explicit_map() -> None:
-    assert {"sounddevice": SoundDeviceSource, "sim": SimAudioSource} == BACKENDS
+    assert {"sounddevice": SoundDeviceSource, "virtual": SimAudioSource} == BACKENDS
 
 
 @pytest.mark.skipif(

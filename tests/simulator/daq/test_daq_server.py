@@ -33,7 +33,7 @@ def server(level: Level) -> Iterator[DaqServer]:
 
 
 def sensor_for(srv: DaqServer, **overrides: object) -> DistanceSensor:
-    return DistanceSensor(DaqConfig(backend="sim", port=srv.port, **overrides))  # type: ignore[arg-type]
+    return DistanceSensor(DaqConfig(backend="virtual", port=srv.port, **overrides))  # type: ignore[arg-type]
 
 
 def test_reads_the_source_through_the_virtual_front_end(server: DaqServer) -> None:
@@ -88,14 +88,14 @@ def test_stuck_rail_reads_out_of_range(server: DaqServer) -> None:
 
 def test_missing_channel_is_refused_at_open(server: DaqServer) -> None:
     with pytest.raises(DeviceError, match="channel 1 does not exist"):
-        sensor_for(server, channel=1).open()
+        sensor_for(server, channel=1).connect()
 
 
 def test_no_server_is_a_clear_connection_error() -> None:
     with DaqServer(DaqSimConfig(), {0: Level(0.0)}) as srv:
         port = srv.port
     with pytest.raises(DeviceConnectionError, match=r"auscult sim up"):
-        DistanceSensor(DaqConfig(backend="sim", port=port, timeout_s=0.2)).open()
+        DistanceSensor(DaqConfig(backend="virtual", port=port, timeout_s=0.2)).connect()
 
 
 def test_bad_request_gets_an_error_line(server: DaqServer) -> None:

@@ -88,7 +88,7 @@ def test_every_device_reports_the_same_contact_force(ticking: Ticking) -> None:
         rdt_port=int(ends["netft"]["rdt_port"]),
         http_port=int(ends["netft"]["http_port"]),
     )
-    daq = DaqConfig(backend="sim", host=str(ends["daq"]["host"]), port=int(ends["daq"]["port"]))
+    daq = DaqConfig(backend="virtual", host=str(ends["daq"]["host"]), port=int(ends["daq"]["port"]))
     servo_cfg = MightyZapConfig(port=str(ends["servo"]["port"]))
     with NetFTDriver(netft) as ft, DistanceSensor(daq) as distance, MightyZap(servo_cfg) as servo:
         ft.start_streaming()
@@ -123,7 +123,7 @@ def test_every_device_reports_the_same_contact_force(ticking: Ticking) -> None:
 def test_stethoscope_hears_the_contact(ticking: Ticking) -> None:
     port = int(ticking.rig.endpoints()["stethoscope"]["port"])
     host = str(ticking.rig.endpoints()["stethoscope"]["host"])
-    with Stethoscope(StethoscopeConfig(backend="sim", host=host, port=port)) as steth:
+    with Stethoscope(StethoscopeConfig(backend="virtual", host=host, port=port)) as steth:
         on_site = steth.record(1.0)
         ticking.gap_m = 0.01  # lift off
         time.sleep(0.05)

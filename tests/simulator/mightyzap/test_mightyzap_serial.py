@@ -119,7 +119,7 @@ def test_in_feedback_mode_2_writes_are_answered_and_stay_in_step(rig: Rig) -> No
 
 def test_wrong_baud_rate_times_out_with_a_clear_message(rig: Rig) -> None:
     with pytest.raises(DeviceTimeoutError, match=r"did not answer ECHO.*57600|9600 baud"):
-        driver(rig, baud_rate=9600, timeout_s=0.05).open()
+        driver(rig, baud_rate=9600, timeout_s=0.05).connect()
     assert rig.server.garbled >= 1
 
 
@@ -178,7 +178,7 @@ def test_symlinked_port(tmp_path: Path) -> None:
 
 def test_port_vanishing_is_a_device_error(rig: Rig) -> None:
     servo = driver(rig, timeout_s=0.05)
-    servo.open()
+    servo.connect()
     rig.server.stop()
     with pytest.raises((DeviceConnectionError, DeviceTimeoutError)):
         servo.present_raw()
@@ -187,4 +187,4 @@ def test_port_vanishing_is_a_device_error(rig: Rig) -> None:
 
 def test_missing_port_is_a_connection_error() -> None:
     with pytest.raises(DeviceConnectionError, match=r"servo\.port"):
-        MightyZap(MightyZapConfig(port="/dev/does-not-exist")).open()
+        MightyZap(MightyZapConfig(port="/dev/does-not-exist")).connect()

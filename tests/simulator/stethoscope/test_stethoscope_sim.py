@@ -85,7 +85,7 @@ def test_driver_records_contiguous_audio_from_the_server(
 ) -> None:
     model, server = stream
     model.set_contact(5.0, 0.0)
-    config = StethoscopeConfig(backend="sim", port=server.port)
+    config = StethoscopeConfig(backend="virtual", port=server.port)
     with Stethoscope(config) as steth:
         started = time.monotonic_ns()
         clip = steth.record(1.0)
@@ -101,7 +101,7 @@ def test_driver_records_contiguous_audio_from_the_server(
 
 def test_stream_is_paced_in_real_time(stream: tuple[StethoscopeModel, StethoscopeServer]) -> None:
     _, server = stream
-    with Stethoscope(StethoscopeConfig(backend="sim", port=server.port)) as steth:
+    with Stethoscope(StethoscopeConfig(backend="virtual", port=server.port)) as steth:
         first = steth.read()
         time.sleep(0.5)
         chunks = steth.drain()
