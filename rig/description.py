@@ -6,7 +6,8 @@ device (the controller's dashboard answers, the camera's identity, the F/T calib
 the servo's registers) and its config; the sample-session generator calls the same functions
 with what the virtual devices would report, so a sample session and a live recording on the
 virtual rig carry the same record. Floats are written with ``repr`` (the shortest text that
-reads back as the same float) so a record survives a round trip exactly.
+reads back as the same float) so a record survives a round trip exactly; the camera's depth
+unit, a C ``float`` in librealsense, as the shortest text of that float32.
 
 :func:`describe_rig` puts the entries in one order and adds the distance sensor, which has no
 driver of its own: the DAQ reads it, and the config holds its calibration.
@@ -15,6 +16,8 @@ driver of its own: the DAQ reads it, and the config holds its calibration.
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Final
+
+import numpy as np
 
 from formats.metadata import DeviceInfo, DeviceRole, RigDescription
 
@@ -76,7 +79,8 @@ def describe_camera(identity: CameraIdentity) -> DeviceInfo:
         serial=identity.serial,
         firmware=identity.firmware,
         properties={
-            "depth_units_m": repr(identity.depth_units_m),
+            # librealsense reports the depth scale as a C float: its shortest float32 text.
+            "depth_units_m": str(np.float32(identity.depth_units_m)),
             "backend": identity.backend,
             "product_line": identity.product_line,
         },

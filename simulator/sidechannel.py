@@ -27,6 +27,7 @@ import numpy as np
 
 from formats.errors import AuscultError
 from simulator.errors import SimulationError
+from simulator.server_base import Loop, ServerBase, bind_error, bound_port
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -212,36 +213,42 @@ class _Server(socketserver.ThreadingTCPServer):
         self.owner = owner
 
 
-class SideChannelServer:
+class SideChannelServer(ServerBase):
     """Serves :data:`COMMANDS` for one world on ``(host, port)`` (port 0: any free one)."""
 
     def __init__(
         self, world: World, host: str, port: int, *, on_shutdown: Callable[[], None]
     ) -> None:
+        super().__init__()
         self.world = world
         self._on_shutdown = on_shutdown
-        try:
-            self._server = _Server((host, port), self)
-        except OSError as err:
-            raise SimulationError(
-                f"side channel cannot listen on {host}:{port} ({err}); set side_channel_port "
-                "in sim.toml or use another loopback address"
-            ) from err
-        self.address: tuple[str, int] = self._server.server_address[:2]  # type: ignore[assignment]
-        self._thread = threading.Thread(
-            target=self._server.serve_forever, args=(0.1,), name="sim-side-channel", daemon=True
-        )
+        self._host = host
+        self._port = port
+        self._server: _Server | None = None
         self.requests = 0
 
-    def start(self) -> None:
-        """Start answering."""
-        self._thread.start()
+    @property
+    def address(self) -> tuple[str, int]:
+        """Where it listens (the bound port once started)."""
+        return self._host, bound_port(self._server, self._port)
 
-    def stop(self) -> None:
-        """Stop answering and release the port."""
-        self._server.shutdown()
-        self._server.server_close()
-        self._thread.join(timeout=2.0)
+    def _bind(self) -> list[Loop]:
+        try:
+            server = _Server((self._host, self._port), self)
+        except OSError as err:
+            what = "side channel (side_channel_port in sim.toml)"
+            raise bind_error(what, f"{self._host}:{self._port}", err) from err
+        self._server = server
+        return [("sim-side-channel", lambda: server.serve_forever(0.1))]
+
+    def _interrupt(self) -> None:
+        if self._server is not None:
+            self._server.shutdown()
+
+    def _release(self) -> None:
+        if self._server is not None:
+            self._server.server_close()
+        self._server = None
 
     def answer(self, raw: bytes) -> dict[str, Any]:
         """The reply to one request line."""

@@ -88,7 +88,8 @@ def _frame_server_main(conn: Connection, serial: str, fps: int, seed: int) -> No
             fps=fps,
             device=virtual_device_info(serial),
         )
-        endpoint = server.start()
+        server.start()
+        endpoint = str(server.endpoint)
     except (AuscultError, OSError) as err:
         conn.send({"ok": False, "error": str(err)})
         return

@@ -17,7 +17,7 @@ import socket
 import socketserver
 import threading
 import time
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,10 +31,10 @@ from rig.daq.protocol import (
     encode_error,
     encode_info,
 )
+from simulator.server_base import Loop, ServerBase, bind_error, bound_port
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
-    from types import TracebackType
 
     import numpy.typing as npt
 
@@ -74,12 +74,13 @@ class _Server(socketserver.ThreadingTCPServer):
         self.owner = owner
 
 
-class DaqServer:
+class DaqServer(ServerBase):
     """One virtual instrument with one voltage source per channel."""
 
     def __init__(self, config: DaqSimConfig, sources: Mapping[int, Callable[[], float]]) -> None:
         if not sources or sorted(sources) != list(range(len(sources))):
             raise AuscultError(f"virtual DAQ channels must be 0..n-1, got {sorted(sources)}")
+        super().__init__()
         self.config = config
         self._sources = dict(sources)
         self._rng = np.random.default_rng(config.seed)
@@ -87,51 +88,30 @@ class DaqServer:
         self._dropout_until = 0.0
         self._stuck: dict[int, tuple[float, float]] = {}
         self._server: _Server | None = None
-        self._thread: threading.Thread | None = None
         self.requests = 0
 
-    def start(self) -> None:
-        """Bind and serve."""
+    def _bind(self) -> list[Loop]:
         try:
-            self._server = _Server((self.config.host, self.config.port), self)
+            server = _Server((self.config.host, self.config.port), self)
         except OSError as err:
-            raise AuscultError(
-                f"virtual DAQ cannot bind {self.config.host}:{self.config.port}: {err}"
-            ) from err
-        self._thread = threading.Thread(
-            target=self._server.serve_forever, args=(0.05,), name="sim-daq", daemon=True
-        )
-        self._thread.start()
+            raise bind_error("virtual DAQ", f"{self.config.host}:{self.config.port}", err) from err
+        self._server = server
         logger.info("virtual DAQ on tcp://%s:%d", self.config.host, self.port)
+        return [("sim-daq", lambda: server.serve_forever(0.05))]
 
-    def stop(self) -> None:
-        """Stop serving and close the socket."""
+    def _interrupt(self) -> None:
         if self._server is not None:
             self._server.shutdown()
+
+    def _release(self) -> None:
+        if self._server is not None:
             self._server.server_close()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
         self._server = None
-        self._thread = None
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     @property
     def port(self) -> int:
         """The bound TCP port."""
-        if self._server is None:
-            return self.config.port
-        return int(self._server.server_address[1])
+        return bound_port(self._server, self.config.port)
 
     def endpoints(self) -> dict[str, str | int]:
         """For a ready file: host and port."""

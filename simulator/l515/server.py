@@ -21,7 +21,7 @@ import threading
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 from rig.l515.frames import CameraIdentity
 from rig.l515.modes import PRODUCT_LINE, PRODUCT_NAME
@@ -35,6 +35,7 @@ from rig.l515.wire import (
     parse_endpoint,
 )
 from rig.pacing import LoopStats, RateLoop
+from simulator.server_base import JOIN_TIMEOUT_S, Loop, ServerBase, bind_error, listen_tcp
 
 if TYPE_CHECKING:
     from simulator.l515.frames import NoisyFrame
@@ -130,7 +131,7 @@ class _Client:
                 self.sock.close()
 
 
-class L515FrameServer:
+class L515FrameServer(ServerBase):
     """Streams a :class:`FrameSource` to the camera drivers that connect.
 
     Parameters
@@ -154,6 +155,7 @@ class L515FrameServer:
         fps: int = 30,
         device: CameraIdentity | None = None,
     ) -> None:
+        super().__init__()
         self.source = source
         self._requested = parse_endpoint(endpoint)
         self.fps = fps
@@ -162,8 +164,6 @@ class L515FrameServer:
         self._clients: list[_Client] = []
         self._lock = threading.Lock()
         self._have_client = threading.Condition(self._lock)
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
         self._loop = RateLoop(float(fps), name="l515-frames")
         self._produced = 0
         self._sent_closed = 0
@@ -171,59 +171,48 @@ class L515FrameServer:
         self.endpoint: Endpoint | None = None
         self.error: BaseException | None = None
 
-    def start(self) -> str:
-        """Bind, start accepting and streaming; return the endpoint clients should use."""
+    def _bind(self) -> list[Loop]:
+        """Bind the endpoint (:attr:`endpoint` then says where clients connect)."""
         ep = self._requested
         if ep.scheme == "tcp":
-            listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            listener.bind((ep.host, ep.port))
+            listener = listen_tcp(ep.host, ep.port, what="virtual L515", backlog=4)
             host, port = listener.getsockname()[:2]
             self.endpoint = Endpoint(scheme="tcp", host=host, port=port)
         else:
             Path(ep.path).unlink(missing_ok=True)
             listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            listener.bind(ep.path)
+            try:
+                listener.bind(ep.path)
+            except OSError as err:
+                listener.close()
+                raise bind_error("virtual L515", ep.path, err) from err
+            listener.listen(4)
             self.endpoint = ep
-        listener.listen(4)
         listener.settimeout(0.2)
         self._listener = listener
         hello = encode_hello(Hello(device=self.device, fps=self.fps, camera=self.source.camera))
-        for target, name, args in (
-            (self._accept_loop, "l515-accept", (hello,)),
-            (self._frame_loop, "l515-frames", ()),
-        ):
-            thread = threading.Thread(target=target, name=name, args=args, daemon=True)
-            thread.start()
-            self._threads.append(thread)
         logger.info("virtual L515 frame server on %s", self.endpoint)
-        return str(self.endpoint)
+        return [
+            ("l515-accept", lambda: self._accept_loop(hello)),
+            ("l515-frames", self._frame_loop),
+        ]
 
-    def stop(self) -> None:
-        """Stop streaming, say BYE to clients, close the socket."""
-        self._stop.set()
+    def _interrupt(self) -> None:
+        """Say BYE to every client and wait for their senders."""
         with self._lock:
             self._have_client.notify_all()
             clients = list(self._clients)
         for c in clients:
             c.close()
         for c in clients:
-            c.thread.join(timeout=2.0)
-        for thread in self._threads:
-            thread.join(timeout=2.0)
-        self._threads = []
+            c.thread.join(timeout=JOIN_TIMEOUT_S)
+
+    def _release(self) -> None:
         if self._listener is not None:
             self._listener.close()
             self._listener = None
             if self.endpoint is not None and self.endpoint.scheme == "unix":
                 Path(self.endpoint.path).unlink(missing_ok=True)
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     @property
     def watched(self) -> bool:
@@ -245,14 +234,14 @@ class L515FrameServer:
 
     def _accept_loop(self, hello: bytes) -> None:
         n = 0
-        while not self._stop.is_set():
+        while self._running.is_set():
             assert self._listener is not None
             try:
                 sock, addr = self._listener.accept()
             except TimeoutError:
                 continue
             except OSError:
-                if not self._stop.is_set():
+                if self._running.is_set():
                     logger.exception("virtual L515 frame server stopped accepting")
                 return
             n += 1
@@ -269,7 +258,7 @@ class L515FrameServer:
     def _frame_loop(self) -> None:
         idle = True
         try:
-            while not self._stop.is_set():
+            while self._running.is_set():
                 with self._lock:
                     self._reap()
                     if not self._clients:

@@ -19,10 +19,9 @@ import logging
 import os
 import select
 import termios
-import threading
 import time
 import tty
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 from formats.errors import AuscultError
 from rig.mightyzap.protocol import (
@@ -32,10 +31,10 @@ from rig.mightyzap.protocol import (
     decode_command,
     encode_feedback,
 )
+from simulator.server_base import Loop, ServerBase
 
 if TYPE_CHECKING:
     from pathlib import Path
-    from types import TracebackType
 
     from simulator.mightyzap.model import ServoModel
 
@@ -45,10 +44,11 @@ PROCESSING_S = 50e-6
 """Time the servo's firmware takes to act on a packet before replying (a guess; small)."""
 
 
-class MightyZapServer:
+class MightyZapServer(ServerBase):
     """Serves one :class:`ServoModel` on a pseudo-terminal until stopped."""
 
     def __init__(self, model: ServoModel, *, link: Path | None = None) -> None:
+        super().__init__()
         self.model = model
         self._link = link
         self._byte_time = byte_time_s(model.config.baud_rate)
@@ -56,8 +56,6 @@ class MightyZapServer:
         self._master: int | None = None
         self._slave: int | None = None
         self._path = ""
-        self._thread: threading.Thread | None = None
-        self._running = threading.Event()
         self._silent_until = 0.0
         self._line_free = 0.0
         self.garbled = 0
@@ -66,8 +64,8 @@ class MightyZapServer:
         """Packets with a bad checksum or unknown instruction (ignored, as by the servo)."""
         self.replies = 0
 
-    def start(self) -> None:
-        """Create the pty (and the optional symlink) and start serving."""
+    def _bind(self) -> list[Loop]:
+        """Create the pty (and the optional symlink)."""
         master, slave = os.openpty()
         tty.setraw(slave)
         attrs = termios.tcgetattr(slave)
@@ -82,20 +80,15 @@ class MightyZapServer:
             try:
                 self._link.symlink_to(self._path)
             except OSError as err:
-                self.stop()
+                self._release()
                 raise AuscultError(
                     f"cannot link {self._link} to the virtual servo's {self._path}: {err}"
                 ) from err
-        self._running.set()
-        self._thread = threading.Thread(target=self._serve, name="sim-mightyzap", daemon=True)
-        self._thread.start()
         logger.info("virtual MightyZap %d on %s", self.model.servo_id, self.port)
+        return [("sim-mightyzap", self._serve)]
 
-    def stop(self) -> None:
-        """Stop serving and close the pty: an open client sees the port vanish."""
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+    def _release(self) -> None:
+        """Close the pty: an open client sees the port vanish."""
         for fd in (self._master, self._slave):
             if fd is not None:
                 with contextlib.suppress(OSError):
@@ -103,19 +96,6 @@ class MightyZapServer:
         self._master = self._slave = None
         if self._link is not None and self._link.is_symlink():
             self._link.unlink()
-        self._thread = None
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     @property
     def port(self) -> str:

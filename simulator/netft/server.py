@@ -27,12 +27,11 @@ import threading
 import time
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
-from formats.errors import AuscultError
 from rig.netft.calibration import (
     CALIBRATION_PATH,
     FORCE_UNITS_TO_N,
@@ -50,10 +49,9 @@ from rig.netft.protocol import (
     encode_record,
 )
 from rig.pacing import LoopStats, RateLoop
+from simulator.server_base import Loop, ServerBase, bind_error, bound_port
 
 if TYPE_CHECKING:
-    from types import TracebackType
-
     from simulator.netft.config import NetFTSimConfig
 
 logger = logging.getLogger(__name__)
@@ -110,10 +108,11 @@ class _CalibrationHTTPServer(ThreadingHTTPServer):
         self.page = page
 
 
-class NetFTServer:
+class NetFTServer(ServerBase):
     """One virtual Net F/T. ``start()`` binds both ports; ``stop()`` releases them."""
 
     def __init__(self, config: NetFTSimConfig, source: WrenchSource = zero_wrench) -> None:
+        super().__init__()
         self.config = config
         self._source = source
         self._rng = np.random.default_rng(config.seed)
@@ -152,39 +151,26 @@ class NetFTServer:
         self._loop: RateLoop | None = None
         self._udp: socket.socket | None = None
         self._http: _CalibrationHTTPServer | None = None
-        self._threads: list[threading.Thread] = []
-        self._running = threading.Event()
         # The sensor has been powered for a while: ft_sequence is already well above zero.
         self._t0_ns = time.perf_counter_ns() - 60 * 1_000_000_000
 
     # -- lifecycle ------------------------------------------------------------------------------
 
-    def start(self) -> None:
-        """Bind UDP and HTTP and start serving; raises if a port is taken."""
+    def _bind(self) -> list[Loop]:
+        """Bind UDP and HTTP; raises if a port is taken."""
         cfg = self.config
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             udp.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
             udp.bind((cfg.host, cfg.rdt_port))
             udp.settimeout(0.1)
             http = _CalibrationHTTPServer((cfg.host, cfg.http_port), self.calibration_page)
         except OSError as err:
-            raise AuscultError(
-                f"virtual Net F/T cannot bind {cfg.host} (RDT {cfg.rdt_port}, HTTP "
-                f"{cfg.http_port}): {err}; pick other ports or another loopback address"
-            ) from err
+            udp.close()
+            address = f"{cfg.host} (RDT {cfg.rdt_port}, HTTP {cfg.http_port})"
+            raise bind_error("virtual Net F/T", address, err) from err
         self._udp = udp
         self._http = http
-        self._running.set()
-        self._threads = [
-            threading.Thread(target=self._serve_requests, name="sim-netft-rx", daemon=True),
-            threading.Thread(target=self._send_loop, name="sim-netft-tx", daemon=True),
-            threading.Thread(
-                target=http.serve_forever, args=(0.05,), name="sim-netft-http", daemon=True
-            ),
-        ]
-        for thread in self._threads:
-            thread.start()
         logger.info(
             "virtual Net F/T on udp://%s:%d, http://%s:%d%s at %g Hz",
             cfg.host,
@@ -194,49 +180,36 @@ class NetFTServer:
             CALIBRATION_PATH,
             cfg.rate_hz,
         )
+        return [
+            ("sim-netft-rx", self._serve_requests),
+            ("sim-netft-tx", self._send_loop),
+            ("sim-netft-http", lambda: http.serve_forever(0.05)),
+        ]
 
-    def stop(self) -> None:
-        """Stop serving and release the ports."""
-        self._running.clear()
+    def _interrupt(self) -> None:
         with self._wake:
             self._streaming = False
             self._wake.notify_all()
         if self._http is not None:
             self._http.shutdown()
+
+    def _release(self) -> None:
+        if self._http is not None:
             self._http.server_close()
-        for thread in self._threads:
-            thread.join(timeout=2.0)
         if self._udp is not None:
             self._udp.close()
         self._udp = None
         self._http = None
-        self._threads = []
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     @property
     def rdt_port(self) -> int:
         """The bound UDP port."""
-        if self._udp is None:
-            return self.config.rdt_port
-        return int(self._udp.getsockname()[1])
+        return bound_port(self._udp, self.config.rdt_port)
 
     @property
     def http_port(self) -> int:
         """The bound HTTP port (the real one when the config asked for 0)."""
-        if self._http is None:
-            return self.config.http_port
-        return int(self._http.server_address[1])
+        return bound_port(self._http, self.config.http_port)
 
     def endpoints(self) -> dict[str, str | int]:
         """Addresses for a ready file: host, rdt_port, http_port."""

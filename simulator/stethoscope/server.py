@@ -14,15 +14,13 @@ import contextlib
 import logging
 import socket
 import threading
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
-from formats.errors import AuscultError
 from rig.pacing import RateLoop
 from rig.stethoscope.protocol import encode_frame
+from simulator.server_base import Loop, ServerBase, bound_port, listen_tcp
 
 if TYPE_CHECKING:
-    from types import TracebackType
-
     from simulator.stethoscope.model import StethoscopeModel
 
 logger = logging.getLogger(__name__)
@@ -55,46 +53,30 @@ class _Client:
         return True
 
 
-class StethoscopeServer:
+class StethoscopeServer(ServerBase):
     """Serves one :class:`StethoscopeModel` to any number of clients."""
 
     def __init__(self, model: StethoscopeModel) -> None:
+        super().__init__()
         self.model = model
         self.config = model.config
         self._listener: socket.socket | None = None
         self._clients: list[_Client] = []
         self._lock = threading.Lock()
-        self._running = threading.Event()
-        self._threads: list[threading.Thread] = []
         self._index = 0
         self._loop: RateLoop | None = None
         self.skipped_chunks = 0
 
-    def start(self) -> None:
-        """Bind, listen and start streaming."""
+    def _bind(self) -> list[Loop]:
         cfg = self.config
-        try:
-            listener = socket.create_server((cfg.host, cfg.port))
-        except OSError as err:
-            raise AuscultError(
-                f"virtual stethoscope cannot bind {cfg.host}:{cfg.port}: {err}"
-            ) from err
+        listener = listen_tcp(cfg.host, cfg.port, what="virtual stethoscope")
         listener.settimeout(0.1)
         self._listener = listener
-        self._running.set()
-        self._threads = [
-            threading.Thread(target=self._accept, name="sim-steth-accept", daemon=True),
-            threading.Thread(target=self._stream, name="sim-steth-tx", daemon=True),
-        ]
-        for thread in self._threads:
-            thread.start()
         logger.info("virtual stethoscope on tcp://%s:%d", cfg.host, self.port)
+        return [("sim-steth-accept", self._accept), ("sim-steth-tx", self._stream)]
 
-    def stop(self) -> None:
-        """Stop streaming, disconnect clients, close the socket."""
-        self._running.clear()
-        for thread in self._threads:
-            thread.join(timeout=2.0)
+    def _release(self) -> None:
+        """Disconnect the clients and close the socket."""
         with self._lock:
             for client in self._clients:
                 client.sock.close()
@@ -102,26 +84,11 @@ class StethoscopeServer:
         if self._listener is not None:
             self._listener.close()
         self._listener = None
-        self._threads = []
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     @property
     def port(self) -> int:
         """The bound TCP port."""
-        if self._listener is None:
-            return self.config.port
-        return int(self._listener.getsockname()[1])
+        return bound_port(self._listener, self.config.port)
 
     def endpoints(self) -> dict[str, str | int]:
         """For a ready file: host and port."""

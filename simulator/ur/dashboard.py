@@ -138,4 +138,4 @@ class DashboardServer:
 
     def close(self) -> None:
         """Stop serving."""
-        self._listener.close()
+        self._listener.stop()

@@ -253,7 +253,7 @@ class RtdeServer:
 
     def close(self) -> None:
         """Stop serving and drop every client."""
-        self._listener.close()
+        self._listener.stop()
         for client in list(self._clients.values()):
             with contextlib.suppress(OSError):
                 client.sock.close()

@@ -90,4 +90,4 @@ class ScriptServer:
 
     def close(self) -> None:
         """Stop serving."""
-        self._listener.close()
+        self._listener.stop()

@@ -14,7 +14,7 @@ import threading
 import time
 from typing import TYPE_CHECKING
 
-from simulator.errors import SimulationError
+from simulator.server_base import Loop, ServerBase, listen_tcp
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -22,40 +22,52 @@ if TYPE_CHECKING:
 _log = logging.getLogger(__name__)
 
 
-class TcpListener:
-    """Accepts connections on ``(host, port)`` and runs ``handler(conn, client_id)`` for each."""
+class TcpListener(ServerBase):
+    """Accepts connections on ``(host, port)`` and runs ``handler(conn, client_id)`` for each.
+
+    Listens from construction (the controller's servers are up once built) until :meth:`stop`.
+    """
 
     def __init__(
         self, name: str, host: str, port: int, handler: Callable[[socket.socket, int], None]
     ) -> None:
+        super().__init__()
         self.name = name
         self._handler = handler
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            self._sock.bind((host, port))
-        except OSError as err:
-            self._sock.close()
-            raise SimulationError(
-                f"{name}: cannot listen on {host}:{port} ({err}); another simulator may be "
-                "serving this address: pick another loopback address (127.0.0.x)"
-            ) from err
-        self._sock.listen(8)
-        self.address: tuple[str, int] = self._sock.getsockname()
+        self._requested = (host, port)
+        self._sock: socket.socket | None = None
+        self.address: tuple[str, int] = (host, port)
         self._clients: dict[int, socket.socket] = {}
         self._lock = threading.Lock()
         self._next_id = 0
         self._refuse_until = 0.0
-        self._closed = False
-        self._thread = threading.Thread(
-            target=self._accept_loop, name=f"{name}-accept", daemon=True
-        )
-        self._thread.start()
+        self.start()
+
+    def _bind(self) -> list[Loop]:
+        host, port = self._requested
+        self._sock = listen_tcp(host, port, what=self.name)
+        self.address = self._sock.getsockname()[:2]
+        return [(f"{self.name}-accept", self._accept_loop)]
+
+    def _interrupt(self) -> None:
+        """Wake the accept loop and drop every client."""
+        if self._sock is not None:
+            with contextlib.suppress(OSError):
+                self._sock.shutdown(socket.SHUT_RDWR)
+        self.drop()
+
+    def _release(self) -> None:
+        if self._sock is not None:
+            with contextlib.suppress(OSError):
+                self._sock.close()
+        self._sock = None
 
     def _accept_loop(self) -> None:
-        while not self._closed:
+        sock = self._sock
+        assert sock is not None
+        while self._running.is_set():
             try:
-                conn, peer = self._sock.accept()
+                conn, peer = sock.accept()
             except OSError:
                 return
             if time.monotonic() < self._refuse_until:
@@ -95,13 +107,3 @@ class TcpListener:
                 conn.shutdown(socket.SHUT_RDWR)
             with contextlib.suppress(OSError):
                 conn.close()
-
-    def close(self) -> None:
-        """Stop listening and drop every client."""
-        self._closed = True
-        with contextlib.suppress(OSError):
-            self._sock.shutdown(socket.SHUT_RDWR)
-        with contextlib.suppress(OSError):
-            self._sock.close()
-        self.drop()
-        self._thread.join(timeout=1.0)

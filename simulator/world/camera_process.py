@@ -229,7 +229,8 @@ def _camera_main(
             device=virtual_device_info(config.serial),
         )
         pose.attach(server)
-        endpoint = server.start()
+        server.start()
+        endpoint = str(server.endpoint)
     except (AuscultError, OSError) as err:
         conn.send({"ok": False, "error": f"the virtual L515 did not start: {err}"})
         return

@@ -6,24 +6,29 @@ the DAQ and stethoscope sim backends, pyrealsense2's software device over the fr
 from __future__ import annotations
 
 import json
+import tomllib
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
-from virtual_rig import HOME_Q, restore_rig, wait_until
+from virtual_rig import HOME_Q, TEST_SIM_TOML, restore_rig, wait_until
 
 from rig.config import RigConfig
 from rig.daq.driver import DistanceSensor
+from rig.description import describe_rig
 from rig.l515.driver import L515Camera
 from rig.mightyzap.driver import MightyZap
 from rig.netft.driver import NetFTDriver
 from rig.ready_file import ReadyFile
 from rig.stethoscope.driver import Stethoscope
 from rig.ur.driver import UrRobot
+from simulator.config import SimConfig
+from simulator.sample_session.rig_record import virtual_rig_description
 
 if TYPE_CHECKING:
+    from formats.metadata import DeviceInfo
     from simulator.rig_process import VirtualRigProcess
 
 REPO = Path(__file__).resolve().parents[2]
@@ -73,9 +78,14 @@ def test_the_rig_config_differs_from_a_real_one_only_in_the_endpoints(
     assert virtual.camera == replace(
         real.camera, backend="virtual", endpoint=ready.camera.endpoint, serial=ready.camera.serial
     )
-    assert virtual.daq == replace(real.daq, backend="virtual", host=ready.daq.host, port=ready.daq.port)
+    assert virtual.daq == replace(
+        real.daq, backend="virtual", host=ready.daq.host, port=ready.daq.port
+    )
     assert virtual.stethoscope == replace(
-        real.stethoscope, backend="virtual", host=ready.stethoscope.host, port=ready.stethoscope.port
+        real.stethoscope,
+        backend="virtual",
+        host=ready.stethoscope.host,
+        port=ready.stethoscope.port,
     )
     assert virtual.calibration == real.calibration
     assert virtual.safety == real.safety
@@ -86,11 +96,14 @@ def test_every_device_answers_its_real_client(
     virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig
 ) -> None:
     cfg = virtual_rig_config
+    infos: list[DeviceInfo] = []
     with UrRobot(cfg.ur) as robot:
+        infos.append(robot.describe())
         assert robot.is_connected
         restore_rig(virtual_rig, robot)  # earlier tests may have moved it; home is a joint move
         np.testing.assert_allclose(robot.joints(), HOME_Q, atol=1e-6)
     with NetFTDriver(cfg.netft) as ft:
+        infos.append(ft.describe())
         assert ft.calibration.counts_per_force == 1_000_000.0  # from the HTTP page
         ft.start_streaming()
         sample = ft.wait_for_sample(2.0)
@@ -98,6 +111,7 @@ def test_every_device_answers_its_real_client(
         # +z with the tool pointing down, plus bias drift (0.1 N sd) and noise.
         assert sample.wrench[2] == pytest.approx(0.35 * 9.80665, abs=0.5)
     with MightyZap(cfg.servo) as servo:
+        infos.append(servo.describe())
         servo.set_force(enabled=True)
         servo.set_goal_raw(2048)  # the reference position: 13.5 mm
         wait_until(lambda: abs(servo.present_raw() - 2048) <= 2, what="servo at its reference")
@@ -105,20 +119,26 @@ def test_every_device_answers_its_real_client(
         truth = virtual_rig.side.state()["servo"]["position_mm"]
         assert truth == pytest.approx(13.5, abs=0.05)
     with DistanceSensor(cfg.daq) as distance:
+        infos.append(distance.describe())
         reading = distance.read()
         assert reading.in_range
         assert reading.compression_m == pytest.approx(0.0, abs=1e-4)  # springs at rest
     with Stethoscope(cfg.stethoscope) as steth:
+        infos.append(steth.describe())
         chunk = steth.read()
         assert chunk.samples.dtype == np.int16
     with L515Camera(cfg.camera) as camera:
         pair = camera.read(timeout_s=10.0)
         info = camera.identity
+        infos.append(camera.describe())
     assert info.serial == virtual_rig.ready.camera.serial
     assert pair.depth_mm.shape == (768, 1024)
     assert pair.color_bgr.shape == (720, 1280, 3)
     assert (pair.depth_mm > 0).mean() > 0.5  # most pixels see the chest or the bed
     assert virtual_rig.side.call("ping") == {"ok": True}
+    # A sample session written offline carries the rig record these drivers wrote.
+    sim_config = SimConfig.from_toml(tomllib.loads(TEST_SIM_TOML))
+    assert describe_rig(cfg, infos).devices == virtual_rig_description(sim_config, cfg).devices
 
 
 def test_the_side_channel_answers_errors_without_closing(virtual_rig: VirtualRigProcess) -> None:

@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from rig.daq.protocol import (
-    DaqProtocolError,
     DaqIdentity,
+    DaqProtocolError,
     ReadRequest,
     decode_data,
     decode_info,

@@ -1,0 +1,126 @@
+"""Start, stop and port handling shared by every server of the virtual rig.
+
+Each virtual device serves its real protocol from threads of the simulator's process: the UR
+controller's three TCP servers, the Net F/T's UDP stream and HTTP page, the servo's
+pseudo-terminal, the DAQ, the stethoscope, the camera's frame channel and the side channel.
+They differ in what they serve; they share how they come and go, written here once:
+
+* ``start()`` binds first (port 0 asks the kernel for a free port; a taken port is one
+  :class:`~simulator.errors.SimulationError` that says what to change), then runs the server's
+  loops, each on a named daemon thread. A loop runs while ``self._running`` is set.
+* ``stop()`` clears the flag, wakes loops that block (``_interrupt``), joins every thread
+  against one deadline (a wedged loop costs :data:`JOIN_TIMEOUT_S` in total, not per thread,
+  and is logged), then releases what ``_bind`` opened. It is safe to call twice.
+* The context manager starts and stops.
+
+:func:`listen_tcp` and :func:`bound_port` are the port handling: bind a listening socket with
+a helpful error, and report the port actually bound (the configured one before binding).
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Final, Self
+
+from simulator.errors import SimulationError
+
+if TYPE_CHECKING:
+    import socketserver
+    from collections.abc import Callable, Sequence
+    from types import TracebackType
+
+_log = logging.getLogger(__name__)
+
+JOIN_TIMEOUT_S: Final = 2.0
+"""How long ``stop()`` waits for all of a server's loops together."""
+
+Loop = tuple[str, "Callable[[], None]"]
+"""A thread name and the function the thread runs."""
+
+
+def bind_error(what: str, address: object, err: OSError) -> SimulationError:
+    """The error for a port that cannot be bound, saying what to change."""
+    return SimulationError(
+        f"{what} cannot listen on {address} ({err}); another simulator may be serving this "
+        "address: pick another port (0: any free one) or loopback address (127.0.0.x)"
+    )
+
+
+def listen_tcp(host: str, port: int, *, what: str, backlog: int = 8) -> socket.socket:
+    """A listening TCP socket on ``(host, port)`` (``SO_REUSEADDR``; port 0: a free one)."""
+    try:
+        return socket.create_server((host, port), backlog=backlog)
+    except OSError as err:
+        raise bind_error(what, f"{host}:{port}", err) from err
+
+
+def bound_port(bound: socket.socket | socketserver.BaseServer | None, configured: int) -> int:
+    """The port ``bound`` listens on, or ``configured`` while nothing is bound."""
+    if bound is None:
+        return configured
+    if isinstance(bound, socket.socket):
+        return int(bound.getsockname()[1])
+    return int(bound.server_address[1])  # type: ignore[index]
+
+
+class ServerBase(ABC):
+    """A simulator server's lifecycle: bind, run loops on threads, stop against a deadline."""
+
+    def __init__(self) -> None:
+        self._running = threading.Event()
+        """Set by ``start``, cleared by ``stop``: the loops run while it is set."""
+        self._threads: list[threading.Thread] = []
+
+    @abstractmethod
+    def _bind(self) -> Sequence[Loop]:
+        """Open the sockets (or pty) and return the loops to run; raise if a port is taken."""
+
+    def _interrupt(self) -> None:
+        """Wake loops that block on something other than ``_running`` (default: none)."""
+        return
+
+    @abstractmethod
+    def _release(self) -> None:
+        """Close what ``_bind`` opened, once the loops have ended; safe when nothing is open."""
+
+    def start(self) -> None:
+        """Bind, then run every loop on its own daemon thread."""
+        if self._threads:
+            raise SimulationError(f"{type(self).__name__} is already serving; stop() it first")
+        loops = self._bind()
+        self._running.set()
+        self._threads = [
+            threading.Thread(target=target, name=name, daemon=True) for name, target in loops
+        ]
+        for thread in self._threads:
+            thread.start()
+
+    def stop(self) -> None:
+        """Stop the loops, wait for them (one deadline for all), release the ports."""
+        self._running.clear()
+        self._interrupt()
+        deadline = time.monotonic() + JOIN_TIMEOUT_S
+        for thread in self._threads:
+            thread.join(timeout=max(0.0, deadline - time.monotonic()))
+            if thread.is_alive():
+                _log.warning("%s did not stop within %.1f s", thread.name, JOIN_TIMEOUT_S)
+        self._threads = []
+        self._release()
+
+    def __enter__(self) -> Self:
+        """Start serving."""
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Stop serving."""
+        self.stop()
