@@ -1,6 +1,6 @@
 """``auscult sim up`` as the session's virtual rig: the ready file, and every device answering
 its real client (ur_rtde through our UR driver, our RDT client and pynetft, pyserial on the pty,
-the DAQ and stethoscope sim backends, pyrealsense2's software device over the frame channel).
+the DAQ and stethoscope virtual backends, pyrealsense2's software device over the frame channel).
 """
 
 from __future__ import annotations
