@@ -15,12 +15,15 @@ They differ in what they serve; they share how they come and go, written here on
 
 :func:`listen_tcp` and :func:`bound_port` are the port handling: bind a listening socket with
 a helpful error, and report the port actually bound (the configured one before binding).
+:class:`LineServer` is the request/reply server of the line protocols (the DAQ, the side
+channel): one reply per request line, on a thread per client.
 """
 
 from __future__ import annotations
 
 import logging
 import socket
+import socketserver
 import threading
 import time
 from abc import ABC, abstractmethod
@@ -29,7 +32,6 @@ from typing import TYPE_CHECKING, Final, Self
 from simulator.errors import SimulationError
 
 if TYPE_CHECKING:
-    import socketserver
     from collections.abc import Callable, Sequence
     from types import TracebackType
 
@@ -65,6 +67,47 @@ def bound_port(bound: socket.socket | socketserver.BaseServer | None, configured
     if isinstance(bound, socket.socket):
         return int(bound.getsockname()[1])
     return int(bound.server_address[1])  # type: ignore[index]
+
+
+class _LineHandler(socketserver.StreamRequestHandler):
+    server: LineServer
+
+    def setup(self) -> None:
+        super().setup()
+        self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no Nagle delay
+
+    def handle(self) -> None:
+        limit = self.server.max_line
+        while True:
+            line = self.rfile.readline(limit + 1)
+            if not line:
+                return
+            reply = self.server.answer(line)
+            try:
+                if reply is not None:
+                    self.wfile.write(reply)
+            except OSError:
+                return
+            if len(line) > limit:
+                return  # the rest of an overlong line cannot be framed: hang up
+
+
+class LineServer(socketserver.ThreadingTCPServer):
+    """Answers each request line with ``answer(line)`` (``None``: stay silent).
+
+    A line longer than ``max_line`` bytes reaches ``answer`` cut at ``max_line + 1`` bytes
+    (so it can refuse it by its length) and ends the connection after the reply.
+    """
+
+    daemon_threads = True
+    allow_reuse_address = True
+
+    def __init__(
+        self, address: tuple[str, int], answer: Callable[[bytes], bytes | None], *, max_line: int
+    ) -> None:
+        super().__init__(address, _LineHandler)
+        self.answer = answer
+        self.max_line = max_line
 
 
 class ServerBase(ABC):

@@ -18,7 +18,6 @@ import contextlib
 import json
 import logging
 import socket
-import socketserver
 import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Self
@@ -27,7 +26,7 @@ import numpy as np
 
 from formats.errors import AuscultError
 from simulator.errors import SimulationError
-from simulator.server_base import Loop, ServerBase, bind_error, bound_port
+from simulator.server_base import LineServer, Loop, ServerBase, bind_error, bound_port
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -179,38 +178,12 @@ COMMANDS: dict[str, Command] = {
 """Every command, by name. ``help`` and ``shutdown`` are answered by the server itself."""
 
 
-class _Handler(socketserver.StreamRequestHandler):
-    server: _Server
-
-    def handle(self) -> None:
-        for raw in self.rfile:
-            if len(raw) > MAX_LINE_BYTES:
-                self._send({"ok": False, "error": "request line too long"})
-                return
-            if not raw.strip():
-                continue
-            self._send(self.server.owner.answer(raw))
-
-    def _send(self, reply: dict[str, Any]) -> None:
-        self.wfile.write((json.dumps(reply, allow_nan=False, default=_jsonable) + "\n").encode())
-        self.wfile.flush()
-
-
 def _jsonable(value: object) -> object:
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
         return value.tolist()
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
-
-
-class _Server(socketserver.ThreadingTCPServer):
-    daemon_threads = True
-    allow_reuse_address = True
-
-    def __init__(self, address: tuple[str, int], owner: SideChannelServer) -> None:
-        super().__init__(address, _Handler)
-        self.owner = owner
 
 
 class SideChannelServer(ServerBase):
@@ -224,7 +197,7 @@ class SideChannelServer(ServerBase):
         self._on_shutdown = on_shutdown
         self._host = host
         self._port = port
-        self._server: _Server | None = None
+        self._server: LineServer | None = None
         self.requests = 0
 
     @property
@@ -234,7 +207,9 @@ class SideChannelServer(ServerBase):
 
     def _bind(self) -> list[Loop]:
         try:
-            server = _Server((self._host, self._port), self)
+            server = LineServer(
+                (self._host, self._port), self._answer_line, max_line=MAX_LINE_BYTES
+            )
         except OSError as err:
             what = "side channel (side_channel_port in sim.toml)"
             raise bind_error(what, f"{self._host}:{self._port}", err) from err
@@ -249,6 +224,15 @@ class SideChannelServer(ServerBase):
         if self._server is not None:
             self._server.server_close()
         self._server = None
+
+    def _answer_line(self, raw: bytes) -> bytes | None:
+        if len(raw) > MAX_LINE_BYTES:
+            reply: dict[str, Any] | None = {"ok": False, "error": "request line too long"}
+        else:
+            reply = self.answer(raw) if raw.strip() else None
+        if reply is None:
+            return None
+        return (json.dumps(reply, allow_nan=False, default=_jsonable) + "\n").encode()
 
     def answer(self, raw: bytes) -> dict[str, Any]:
         """The reply to one request line."""

@@ -13,8 +13,6 @@ Faults: :meth:`DaqServer.inject_dropout` (no answers: the driver times out) and
 from __future__ import annotations
 
 import logging
-import socket
-import socketserver
 import threading
 import time
 from typing import TYPE_CHECKING
@@ -31,7 +29,7 @@ from rig.daq.protocol import (
     encode_error,
     encode_info,
 )
-from simulator.server_base import Loop, ServerBase, bind_error, bound_port
+from simulator.server_base import LineServer, Loop, ServerBase, bind_error, bound_port
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -41,37 +39,6 @@ if TYPE_CHECKING:
     from simulator.daq.config import DaqSimConfig
 
 logger = logging.getLogger(__name__)
-
-
-class _Handler(socketserver.StreamRequestHandler):
-    server: _Server
-
-    def setup(self) -> None:
-        super().setup()
-        self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no Nagle delay
-
-    def handle(self) -> None:
-        owner = self.server.owner
-        while True:
-            line = self.rfile.readline(MAX_LINE)
-            if not line:
-                return
-            reply = owner.reply(line)
-            if reply is None:
-                continue
-            try:
-                self.wfile.write(reply)
-            except OSError:
-                return
-
-
-class _Server(socketserver.ThreadingTCPServer):
-    daemon_threads = True
-    allow_reuse_address = True
-
-    def __init__(self, address: tuple[str, int], owner: DaqServer) -> None:
-        super().__init__(address, _Handler)
-        self.owner = owner
 
 
 class DaqServer(ServerBase):
@@ -87,12 +54,12 @@ class DaqServer(ServerBase):
         self._rng_lock = threading.Lock()
         self._dropout_until = 0.0
         self._stuck: dict[int, tuple[float, float]] = {}
-        self._server: _Server | None = None
+        self._server: LineServer | None = None
         self.requests = 0
 
     def _bind(self) -> list[Loop]:
         try:
-            server = _Server((self.config.host, self.config.port), self)
+            server = LineServer((self.config.host, self.config.port), self.reply, max_line=MAX_LINE)
         except OSError as err:
             raise bind_error("virtual DAQ", f"{self.config.host}:{self.config.port}", err) from err
         self._server = server
