@@ -72,74 +72,73 @@ class RigDevices:
                 _log.warning("closing %s: %s", type(device).__name__, err)
 
 
+@dataclass(frozen=True)
+class _Step:
+    """One device of the preflight: how to connect it, and what to ask it once connected."""
+
+    label: str
+    device: Device
+    connect: Callable[[], object]
+    check: Callable[[], object] | None = None
+
+
+def _connect_each(steps: list[_Step]) -> tuple[list[Device], list[str]]:
+    """Connect (and check) every device, whatever fails; the connected ones and the failures."""
+    opened: list[Device] = []
+    failures: list[str] = []
+    for step in steps:
+        try:
+            step.connect()
+        except AuscultError as err:
+            failures.append(f"{step.label}: {err}")
+            continue
+        opened.append(step.device)
+        try:
+            if step.check is not None:
+                step.check()
+        except AuscultError as err:
+            failures.append(f"{step.label}: {err}")
+    return opened, failures
+
+
 def open_devices(rig: RigConfig, *, audio: bool) -> tuple[RigDevices | None, list[str]]:
     """Connect every device; ``(devices, [])`` or ``(None, one line per failure)``."""
-    failures: list[str] = []
-    opened: list[tuple[str, Device]] = []
-
     robot = UrRobot(replace(rig.ur, use_io=False))
-    robot_info: dict[str, str] = {}
-    try:
-        robot.connect()
-        opened.append(("robot", robot))
-        robot_info = robot.controller_info()
-    except AuscultError as err:
-        failures.append(f"robot: {err}")
-
     camera = L515Camera(rig.camera)
-    try:
-        camera.connect()
-        opened.append(("camera", camera))
-    except AuscultError as err:
-        failures.append(f"camera: {err}")
-
     netft = NetFTDriver(rig.netft)
-    netft_calibration = None
-    try:
-        netft_calibration = netft.connect()
-        opened.append(("netft", netft))
-    except AuscultError as err:
-        failures.append(f"F/T sensor: {err}")
-
     servo = MightyZap(rig.servo)
-    servo_info = None
-    try:
-        servo_info = retry_on_timeout(servo.connect, what="servo")
-        opened.append(("servo", servo))
-    except AuscultError as err:
-        failures.append(f"servo: {err}")
-
     spring = DistanceSensor(rig.daq)
-    try:
-        spring.connect()
-        opened.append(("daq", spring))
-        retry_on_timeout(spring.read, what="distance sensor")
-    except AuscultError as err:
-        failures.append(f"distance sensor (DAQ): {err}")
-
-    stethoscope = None
-    if audio:
-        stethoscope = Stethoscope(rig.stethoscope)
-        try:
-            stethoscope.connect()
-            opened.append(("stethoscope", stethoscope))
-        except AuscultError as err:
-            failures.append(f"stethoscope: {err}")
-
-    if failures or netft_calibration is None or servo_info is None:
-        for name, device in reversed(opened):
+    stethoscope = Stethoscope(rig.stethoscope) if audio else None
+    robot_info: dict[str, str] = {}
+    steps = [
+        _Step("robot", robot, robot.connect, lambda: robot_info.update(robot.controller_info())),
+        _Step("camera", camera, camera.connect),
+        _Step("F/T sensor", netft, netft.connect),
+        _Step("servo", servo, lambda: retry_on_timeout(servo.connect, what="servo")),
+        _Step(
+            "distance sensor (DAQ)",
+            spring,
+            spring.connect,
+            lambda: retry_on_timeout(spring.read, what="distance sensor"),
+        ),
+    ]
+    if stethoscope is not None:
+        steps.append(_Step("stethoscope", stethoscope, stethoscope.connect))
+    opened, failures = _connect_each(steps)
+    if failures:
+        for device in reversed(opened):
             with contextlib.suppress(AuscultError, OSError, RuntimeError):
                 device.close()
-            _log.debug("closed %s after a failed preflight", name)
+            _log.debug("closed %s after a failed preflight", type(device).__name__)
         return None, failures
     return (
         RigDevices(
             robot=robot,
             camera=camera,
             netft=netft,
-            netft_calibration=netft_calibration,
+            netft_calibration=netft.calibration,
             servo=servo,
-            servo_info=servo_info,
+            servo_info=servo.info,
             spring=spring,
             stethoscope=stethoscope,
             robot_info=robot_info,
