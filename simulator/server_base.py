@@ -110,7 +110,33 @@ class LineServer(socketserver.ThreadingTCPServer):
         self.max_line = max_line
 
 
-class ServerBase(ABC):
+class Serving(ABC):
+    """Started and stopped as a whole (a server, or a group of them): ``with`` pairs the two."""
+
+    @abstractmethod
+    def start(self) -> None:
+        """Start serving."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Stop serving and release the ports (safe to call twice)."""
+
+    def __enter__(self) -> Self:
+        """Start serving."""
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Stop serving."""
+        self.stop()
+
+
+class ServerBase(Serving):
     """A simulator server's lifecycle: bind, run loops on threads, stop against a deadline."""
 
     def __init__(self) -> None:
@@ -154,16 +180,47 @@ class ServerBase(ABC):
         self._threads = []
         self._release()
 
-    def __enter__(self) -> Self:
-        """Start serving."""
-        self.start()
-        return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Stop serving."""
-        self.stop()
+class LineServerBase(ServerBase):
+    """A :class:`ServerBase` answering a line protocol on ``(host, port)`` (port 0: a free one)."""
+
+    def __init__(self, host: str, port: int, *, name: str, what: str, max_line: int) -> None:
+        super().__init__()
+        self._host = host
+        self._port = port
+        self._name = name
+        self._what = what
+        self._max_line = max_line
+        self._server: LineServer | None = None
+
+    @abstractmethod
+    def reply(self, line: bytes) -> bytes | None:
+        """The reply to one request line (``None``: stay silent)."""
+
+    @property
+    def port(self) -> int:
+        """The bound TCP port (the configured one before ``start``)."""
+        return bound_port(self._server, self._port)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """Host and bound port."""
+        return self._host, self.port
+
+    def _bind(self) -> list[Loop]:
+        try:
+            server = LineServer((self._host, self._port), self.reply, max_line=self._max_line)
+        except OSError as err:
+            raise bind_error(self._what, f"{self._host}:{self._port}", err) from err
+        self._server = server
+        _log.info("%s on tcp://%s:%d", self._what, self._host, self.port)
+        return [(self._name, lambda: server.serve_forever(0.05))]
+
+    def _interrupt(self) -> None:
+        if self._server is not None:
+            self._server.shutdown()
+
+    def _release(self) -> None:
+        if self._server is not None:
+            self._server.server_close()
+        self._server = None

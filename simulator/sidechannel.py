@@ -26,7 +26,7 @@ import numpy as np
 
 from formats.errors import AuscultError
 from simulator.errors import SimulationError
-from simulator.server_base import LineServer, Loop, ServerBase, bind_error, bound_port
+from simulator.server_base import LineServerBase
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -186,46 +186,25 @@ def _jsonable(value: object) -> object:
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
-class SideChannelServer(ServerBase):
+class SideChannelServer(LineServerBase):
     """Serves :data:`COMMANDS` for one world on ``(host, port)`` (port 0: any free one)."""
 
     def __init__(
         self, world: World, host: str, port: int, *, on_shutdown: Callable[[], None]
     ) -> None:
-        super().__init__()
+        super().__init__(
+            host,
+            port,
+            name="sim-side-channel",
+            what="side channel (side_channel_port in sim.toml)",
+            max_line=MAX_LINE_BYTES,
+        )
         self.world = world
         self._on_shutdown = on_shutdown
-        self._host = host
-        self._port = port
-        self._server: LineServer | None = None
         self.requests = 0
 
-    @property
-    def address(self) -> tuple[str, int]:
-        """Where it listens (the bound port once started)."""
-        return self._host, bound_port(self._server, self._port)
-
-    def _bind(self) -> list[Loop]:
-        try:
-            server = LineServer(
-                (self._host, self._port), self._answer_line, max_line=MAX_LINE_BYTES
-            )
-        except OSError as err:
-            what = "side channel (side_channel_port in sim.toml)"
-            raise bind_error(what, f"{self._host}:{self._port}", err) from err
-        self._server = server
-        return [("sim-side-channel", lambda: server.serve_forever(0.1))]
-
-    def _interrupt(self) -> None:
-        if self._server is not None:
-            self._server.shutdown()
-
-    def _release(self) -> None:
-        if self._server is not None:
-            self._server.server_close()
-        self._server = None
-
-    def _answer_line(self, raw: bytes) -> bytes | None:
+    def reply(self, raw: bytes) -> bytes | None:
+        """The reply line to one request line (JSON; ``None`` for a blank line)."""
         if len(raw) > MAX_LINE_BYTES:
             reply: dict[str, Any] | None = {"ok": False, "error": "request line too long"}
         else:

@@ -29,7 +29,7 @@ from rig.daq.protocol import (
     encode_error,
     encode_info,
 )
-from simulator.server_base import LineServer, Loop, ServerBase, bind_error, bound_port
+from simulator.server_base import LineServerBase
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -41,44 +41,22 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
-class DaqServer(ServerBase):
+class DaqServer(LineServerBase):
     """One virtual instrument with one voltage source per channel."""
 
     def __init__(self, config: DaqSimConfig, sources: Mapping[int, Callable[[], float]]) -> None:
         if not sources or sorted(sources) != list(range(len(sources))):
             raise AuscultError(f"virtual DAQ channels must be 0..n-1, got {sorted(sources)}")
-        super().__init__()
+        super().__init__(
+            config.host, config.port, name="sim-daq", what="virtual DAQ", max_line=MAX_LINE
+        )
         self.config = config
         self._sources = dict(sources)
         self._rng = np.random.default_rng(config.seed)
         self._rng_lock = threading.Lock()
         self._dropout_until = 0.0
         self._stuck: dict[int, tuple[float, float]] = {}
-        self._server: LineServer | None = None
         self.requests = 0
-
-    def _bind(self) -> list[Loop]:
-        try:
-            server = LineServer((self.config.host, self.config.port), self.reply, max_line=MAX_LINE)
-        except OSError as err:
-            raise bind_error("virtual DAQ", f"{self.config.host}:{self.config.port}", err) from err
-        self._server = server
-        logger.info("virtual DAQ on tcp://%s:%d", self.config.host, self.port)
-        return [("sim-daq", lambda: server.serve_forever(0.05))]
-
-    def _interrupt(self) -> None:
-        if self._server is not None:
-            self._server.shutdown()
-
-    def _release(self) -> None:
-        if self._server is not None:
-            self._server.server_close()
-        self._server = None
-
-    @property
-    def port(self) -> int:
-        """The bound TCP port."""
-        return bound_port(self._server, self.config.port)
 
     def endpoints(self) -> dict[str, str | int]:
         """For a ready file: host and port."""

@@ -14,19 +14,19 @@ it against a fixed (optionally breathing) surface.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 from simulator.daq.server import DaqServer
 from simulator.endeffector.physics import EndEffectorModel
 from simulator.mightyzap.model import ServoModel
 from simulator.mightyzap.server import MightyZapServer
 from simulator.netft.server import NetFTServer
+from simulator.server_base import ServerBase, Serving
 from simulator.stethoscope.model import StethoscopeModel
 from simulator.stethoscope.server import StethoscopeServer
 
 if TYPE_CHECKING:
     from pathlib import Path
-    from types import TracebackType
 
     import numpy as np
     import numpy.typing as npt
@@ -42,7 +42,7 @@ DISTANCE_CHANNEL = 0
 """DAQ channel that carries the distance sensor."""
 
 
-class EndEffectorRig:
+class EndEffectorRig(Serving):
     """Physics plus the four device servers; start it, tick it, stop it."""
 
     def __init__(
@@ -62,7 +62,7 @@ class EndEffectorRig:
         self.servo_server = MightyZapServer(self.servo_model, link=servo_link)
         self.daq = DaqServer(daq, {DISTANCE_CHANNEL: self.physics.sensor_volts})
         self.stethoscope = StethoscopeServer(self.stethoscope_model)
-        self._started: list[NetFTServer | MightyZapServer | DaqServer | StethoscopeServer] = []
+        self._started: list[ServerBase] = []
 
     def start(self) -> None:
         """Start every server; on failure, stop the ones already started."""
@@ -78,18 +78,6 @@ class EndEffectorRig:
         """Stop every server that was started, in reverse order."""
         while self._started:
             self._started.pop().stop()
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
     def tick(
         self,
