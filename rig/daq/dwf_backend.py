@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 RUNTIME_HINT = (
     "Digilent's WaveForms runtime (libdwf.so) is not installed or not found: install the "
     "WaveForms package from digilent.com (it provides libdwf.so and the Adept runtime), "
-    "or use daq.backend = 'sim' with the virtual rig"
+    "or use daq.backend = 'virtual' with the virtual rig"
 )
 
 

@@ -59,7 +59,7 @@ class SoundDeviceSource:
         except OSError as err:  # the package is there but PortAudio is not
             raise MissingSdkError(
                 f"PortAudio is missing ({err}): install it (Debian: apt-get install "
-                "libportaudio2), or use stethoscope.backend = 'sim' with the virtual rig"
+                "libportaudio2), or use stethoscope.backend = 'virtual' with the virtual rig"
             ) from err
         cfg = self.config
         device: int | str | None = None

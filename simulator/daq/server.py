@@ -12,7 +12,6 @@ Faults: :meth:`DaqServer.inject_dropout` (no answers: the driver times out) and
 
 from __future__ import annotations
 
-import logging
 import threading
 import time
 from typing import TYPE_CHECKING
@@ -37,8 +36,6 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
     from simulator.daq.config import DaqSimConfig
-
-logger = logging.getLogger(__name__)
 
 
 class DaqServer(LineServerBase):
