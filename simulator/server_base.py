@@ -44,20 +44,26 @@ Loop = tuple[str, "Callable[[], None]"]
 """A thread name and the function the thread runs."""
 
 
-def bind_error(what: str, address: object, err: OSError) -> SimulationError:
+ADVICE: Final = "pick another port (0: any free one) or loopback address (127.0.0.x)"
+"""What to change when a port is taken, for a server whose port is configurable."""
+
+
+def bind_error(what: str, address: object, err: OSError, advice: str = ADVICE) -> SimulationError:
     """The error for a port that cannot be bound, saying what to change."""
     return SimulationError(
         f"{what} cannot listen on {address} ({err}); another simulator may be serving this "
-        "address: pick another port (0: any free one) or loopback address (127.0.0.x)"
+        f"address: {advice}"
     )
 
 
-def listen_tcp(host: str, port: int, *, what: str, backlog: int = 8) -> socket.socket:
+def listen_tcp(
+    host: str, port: int, *, what: str, backlog: int = 8, advice: str = ADVICE
+) -> socket.socket:
     """A listening TCP socket on ``(host, port)`` (``SO_REUSEADDR``; port 0: a free one)."""
     try:
         return socket.create_server((host, port), backlog=backlog)
     except OSError as err:
-        raise bind_error(what, f"{host}:{port}", err) from err
+        raise bind_error(what, f"{host}:{port}", err, advice) from err
 
 
 def bound_port(bound: socket.socket | socketserver.BaseServer | None, configured: int) -> int:

@@ -45,7 +45,9 @@ class TcpListener(ServerBase):
 
     def _bind(self) -> list[Loop]:
         host, port = self._requested
-        self._sock = listen_tcp(host, port, what=self.name)
+        # ur_rtde cannot change the controller's ports: each rig needs its own address.
+        advice = "pick another loopback address (127.0.0.x)"
+        self._sock = listen_tcp(host, port, what=self.name, advice=advice)
         self.address = self._sock.getsockname()[:2]
         return [(f"{self.name}-accept", self._accept_loop)]
 
