@@ -18,7 +18,6 @@ import contextlib
 import json
 import logging
 import socket
-import socketserver
 import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Self
@@ -27,6 +26,7 @@ import numpy as np
 
 from formats.errors import AuscultError
 from simulator.errors import SimulationError
+from simulator.server_base import LineServerBase
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -178,23 +178,6 @@ COMMANDS: dict[str, Command] = {
 """Every command, by name. ``help`` and ``shutdown`` are answered by the server itself."""
 
 
-class _Handler(socketserver.StreamRequestHandler):
-    server: _Server
-
-    def handle(self) -> None:
-        for raw in self.rfile:
-            if len(raw) > MAX_LINE_BYTES:
-                self._send({"ok": False, "error": "request line too long"})
-                return
-            if not raw.strip():
-                continue
-            self._send(self.server.owner.answer(raw))
-
-    def _send(self, reply: dict[str, Any]) -> None:
-        self.wfile.write((json.dumps(reply, allow_nan=False, default=_jsonable) + "\n").encode())
-        self.wfile.flush()
-
-
 def _jsonable(value: object) -> object:
     if isinstance(value, np.generic):
         return value.item()
@@ -203,45 +186,32 @@ def _jsonable(value: object) -> object:
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
-class _Server(socketserver.ThreadingTCPServer):
-    daemon_threads = True
-    allow_reuse_address = True
-
-    def __init__(self, address: tuple[str, int], owner: SideChannelServer) -> None:
-        super().__init__(address, _Handler)
-        self.owner = owner
-
-
-class SideChannelServer:
+class SideChannelServer(LineServerBase):
     """Serves :data:`COMMANDS` for one world on ``(host, port)`` (port 0: any free one)."""
 
     def __init__(
         self, world: World, host: str, port: int, *, on_shutdown: Callable[[], None]
     ) -> None:
+        super().__init__(
+            host,
+            port,
+            name="sim-side-channel",
+            what="side channel (side_channel_port in sim.toml)",
+            max_line=MAX_LINE_BYTES,
+        )
         self.world = world
         self._on_shutdown = on_shutdown
-        try:
-            self._server = _Server((host, port), self)
-        except OSError as err:
-            raise SimulationError(
-                f"side channel cannot listen on {host}:{port} ({err}); set side_channel_port "
-                "in sim.toml or use another loopback address"
-            ) from err
-        self.address: tuple[str, int] = self._server.server_address[:2]  # type: ignore[assignment]
-        self._thread = threading.Thread(
-            target=self._server.serve_forever, args=(0.1,), name="sim-side-channel", daemon=True
-        )
         self.requests = 0
 
-    def start(self) -> None:
-        """Start answering."""
-        self._thread.start()
-
-    def stop(self) -> None:
-        """Stop answering and release the port."""
-        self._server.shutdown()
-        self._server.server_close()
-        self._thread.join(timeout=2.0)
+    def reply(self, raw: bytes) -> bytes | None:
+        """The reply line to one request line (JSON; ``None`` for a blank line)."""
+        if len(raw) > MAX_LINE_BYTES:
+            reply: dict[str, Any] | None = {"ok": False, "error": "request line too long"}
+        else:
+            reply = self.answer(raw) if raw.strip() else None
+        if reply is None:
+            return None
+        return (json.dumps(reply, allow_nan=False, default=_jsonable) + "\n").encode()
 
     def answer(self, raw: bytes) -> dict[str, Any]:
         """The reply to one request line."""

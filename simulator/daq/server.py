@@ -12,126 +12,48 @@ Faults: :meth:`DaqServer.inject_dropout` (no answers: the driver times out) and
 
 from __future__ import annotations
 
-import logging
-import socket
-import socketserver
 import threading
 import time
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from formats.errors import AuscultError
 from rig.daq.protocol import (
     MAX_LINE,
+    DaqIdentity,
     DaqProtocolError,
-    DeviceInfo,
     decode_request,
     encode_data,
     encode_error,
     encode_info,
 )
+from simulator.server_base import LineServerBase
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
-    from types import TracebackType
 
     import numpy.typing as npt
 
     from simulator.daq.config import DaqSimConfig
 
-logger = logging.getLogger(__name__)
 
-
-class _Handler(socketserver.StreamRequestHandler):
-    server: _Server
-
-    def setup(self) -> None:
-        super().setup()
-        self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no Nagle delay
-
-    def handle(self) -> None:
-        owner = self.server.owner
-        while True:
-            line = self.rfile.readline(MAX_LINE)
-            if not line:
-                return
-            reply = owner.reply(line)
-            if reply is None:
-                continue
-            try:
-                self.wfile.write(reply)
-            except OSError:
-                return
-
-
-class _Server(socketserver.ThreadingTCPServer):
-    daemon_threads = True
-    allow_reuse_address = True
-
-    def __init__(self, address: tuple[str, int], owner: DaqServer) -> None:
-        super().__init__(address, _Handler)
-        self.owner = owner
-
-
-class DaqServer:
+class DaqServer(LineServerBase):
     """One virtual instrument with one voltage source per channel."""
 
     def __init__(self, config: DaqSimConfig, sources: Mapping[int, Callable[[], float]]) -> None:
         if not sources or sorted(sources) != list(range(len(sources))):
             raise AuscultError(f"virtual DAQ channels must be 0..n-1, got {sorted(sources)}")
+        super().__init__(
+            config.host, config.port, name="sim-daq", what="virtual DAQ", max_line=MAX_LINE
+        )
         self.config = config
         self._sources = dict(sources)
         self._rng = np.random.default_rng(config.seed)
         self._rng_lock = threading.Lock()
         self._dropout_until = 0.0
         self._stuck: dict[int, tuple[float, float]] = {}
-        self._server: _Server | None = None
-        self._thread: threading.Thread | None = None
         self.requests = 0
-
-    def start(self) -> None:
-        """Bind and serve."""
-        try:
-            self._server = _Server((self.config.host, self.config.port), self)
-        except OSError as err:
-            raise AuscultError(
-                f"virtual DAQ cannot bind {self.config.host}:{self.config.port}: {err}"
-            ) from err
-        self._thread = threading.Thread(
-            target=self._server.serve_forever, args=(0.05,), name="sim-daq", daemon=True
-        )
-        self._thread.start()
-        logger.info("virtual DAQ on tcp://%s:%d", self.config.host, self.port)
-
-    def stop(self) -> None:
-        """Stop serving and close the socket."""
-        if self._server is not None:
-            self._server.shutdown()
-            self._server.server_close()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        self._server = None
-        self._thread = None
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
-
-    @property
-    def port(self) -> int:
-        """The bound TCP port."""
-        if self._server is None:
-            return self.config.port
-        return int(self._server.server_address[1])
 
     def endpoints(self) -> dict[str, str | int]:
         """For a ready file: host and port."""
@@ -155,7 +77,7 @@ class DaqServer:
         except DaqProtocolError as err:
             return encode_error(str(err))
         if request is None:
-            info = DeviceInfo(
+            info = DaqIdentity(
                 channels=len(self._sources), range_v=self.config.range_v, bits=self.config.bits
             )
             return encode_info(info)
