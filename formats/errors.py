@@ -10,6 +10,10 @@ class AuscultError(Exception):
     """Root of all errors that the command line reports without a traceback."""
 
 
+class ConfigError(AuscultError):
+    """A configuration value is missing, misspelt or outside its allowed range (rig, sim)."""
+
+
 class FormatError(AuscultError):
     """A session file (or a file offered as one) is malformed, incomplete or unsupported."""
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import Final, TypeAlias
 import numpy as np
 import numpy.typing as npt
 
+from formats.config import parse_toml, refuse_unknown_keys
 from formats.errors import AuscultError
 from formats.geometry import Matrix, Vector, make_transform
 
@@ -226,11 +226,7 @@ def _parse_site(raw: object, where: str) -> Site:
     name = raw.get("name")
     if isinstance(name, str):
         where = f"{where} ({name!r})"
-    unknown = set(raw) - _SITE_KEYS
-    if unknown:
-        raise SiteMapError(
-            f"{where}: unknown key(s) {sorted(unknown)}; a site has {sorted(_SITE_KEYS)}"
-        )
+    refuse_unknown_keys(raw, _SITE_KEYS, where=where, error=SiteMapError)
     missing = [k for k in _SITE_REQUIRED if k not in raw]
     if missing:
         raise SiteMapError(f"{where}: missing key(s) {missing}")
@@ -287,11 +283,7 @@ def _parse_header(doc: dict[str, object], origin: str) -> tuple[str, int, str]:
     meta = doc.get("map", {})
     if not isinstance(meta, dict):
         raise SiteMapError(f"{origin}: [map] must be a table")
-    unknown = set(meta) - _MAP_KEYS
-    if unknown:
-        raise SiteMapError(
-            f"{origin}: unknown [map] key(s) {sorted(unknown)}; known: {sorted(_MAP_KEYS)}"
-        )
+    refuse_unknown_keys(meta, _MAP_KEYS, where=f"{origin} [map]", error=SiteMapError)
     name = meta.get("name", Path(origin).stem)
     if not isinstance(name, str) or not name.strip():
         raise SiteMapError(f"{origin}: [map] name must be a non-empty string, got {name!r}")
@@ -306,16 +298,8 @@ def _parse_header(doc: dict[str, object], origin: str) -> tuple[str, int, str]:
 
 def parse_site_map(text: str, *, origin: str = "<string>") -> SiteMap:
     """Parse and validate the TOML text of a map file (see ``formats/maps/default.toml``)."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise SiteMapError(f"{origin} is not valid TOML: {err}") from err
-    unknown = set(doc) - _TOP_KEYS
-    if unknown:
-        raise SiteMapError(
-            f"{origin}: unknown top-level key(s) {sorted(unknown)}; expected "
-            f"format_version, [map] and [[site]] entries"
-        )
+    doc = parse_toml(text, origin=origin, error=SiteMapError)
+    refuse_unknown_keys(doc, _TOP_KEYS, where=origin, error=SiteMapError)
     _check_version(doc, origin)
     name, revision, description = _parse_header(doc, origin)
     raw_sites = doc.get("site")

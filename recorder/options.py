@@ -17,13 +17,13 @@ same holds: its side channel's ground truth is never used to aim.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 from typing import Final, Literal
 
+from formats.config import ConfigTable
 from recorder.errors import RecorderError
 from rig.scan_poses import DEFAULT_CHEST_TOP_BASE_M, DEFAULT_HEIGHT_M, PAPER_OFFSETS_X_M
 
@@ -84,9 +84,8 @@ connection counts as lost at once. Replay's safety monitors use their own, much 
 limits (``safety.stale_after_s``)."""
 
 
-def _check(name: str, value: float, low: float, high: float) -> None:
-    if isinstance(value, bool) or not (math.isfinite(value) and low <= value <= high):
-        raise RecorderError(f"{name} = {value!r} must lie in [{low}, {high}]")
+_OPTIONS: Final = ConfigTable("", error=RecorderError)
+"""Record options come from the command line, so keys are named bare (``settle_s``)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -171,7 +170,7 @@ class RecordOptions:
         object.__setattr__(self, "loss_policy", {**DEFAULT_LOSS_POLICY, **policy})
         stale = {Device(k): float(v) for k, v in self.stale_after_s.items()}
         for device, value in stale.items():
-            _check(f"stale_after_s[{device}]", value, 0.01, 60.0)
+            _OPTIONS.check_range(f"stale_after_s[{device}]", value, 0.01, 60.0)
         object.__setattr__(self, "stale_after_s", {**DEFAULT_STALE_AFTER_S, **stale})
 
     def _check_ids(self) -> None:
@@ -188,44 +187,44 @@ class RecordOptions:
 
     def _check_routine(self) -> None:
         if self.duration_s is not None:
-            _check("duration_s", self.duration_s, 0.1, 24 * 3600.0)
+            _OPTIONS.check_range("duration_s", self.duration_s, 0.1, 24 * 3600.0)
         if not self.heights_m:
             raise RecorderError("heights_m must hold at least one scan height")
         for h in self.heights_m:
-            _check("scan height (m)", h, 0.15, 0.6)
+            _OPTIONS.check_range("scan height (m)", h, 0.15, 0.6)
         if not self.offsets_x_m or any(abs(x) > 0.3 for x in self.offsets_x_m):
             raise RecorderError(
                 f"offsets_x_m {self.offsets_x_m!r} must be one or more positions within "
                 "+-0.3 m of the chest"
             )
-        _check("frames_per_pose", self.frames_per_pose, 1, 3000)
+        _OPTIONS.check_range("frames_per_pose", self.frames_per_pose, 1, 3000)
         for v in self.chest_xy_m:
-            _check("chest_xy_m", v, -0.85, 0.85)
+            _OPTIONS.check_range("chest_xy_m", v, -0.85, 0.85)
         if self.chest_z_m is not None:
-            _check("chest_z_m", self.chest_z_m, -0.5, 0.5)
-        _check("settle_s", self.settle_s, 0.0, 30.0)
-        _check("capture_timeout_s", self.capture_timeout_s, 0.5, 600.0)
-        _check("end_dwell_s", self.end_dwell_s, 0.0, 60.0)
+            _OPTIONS.check_range("chest_z_m", self.chest_z_m, -0.5, 0.5)
+        _OPTIONS.check_range("settle_s", self.settle_s, 0.0, 30.0)
+        _OPTIONS.check_range("capture_timeout_s", self.capture_timeout_s, 0.5, 600.0)
+        _OPTIONS.check_range("end_dwell_s", self.end_dwell_s, 0.0, 60.0)
 
     def _check_pipeline(self) -> None:
-        _check("jpeg_quality", self.jpeg_quality, 90, 95)
-        _check("encoder_threads", self.encoder_threads, 1, 2)
-        _check("camera_queue", self.camera_queue, 1, 256)
+        _OPTIONS.check_range("jpeg_quality", self.jpeg_quality, 90, 95)
+        _OPTIONS.check_range("encoder_threads", self.encoder_threads, 1, 2)
+        _OPTIONS.check_range("camera_queue", self.camera_queue, 1, 256)
         if self.camera_syncer_queue is not None:
-            _check("camera_syncer_queue", self.camera_syncer_queue, 1, 64)
-        _check("sample_queue", self.sample_queue, 16, 1_000_000)
+            _OPTIONS.check_range("camera_syncer_queue", self.camera_syncer_queue, 1, 64)
+        _OPTIONS.check_range("sample_queue", self.sample_queue, 16, 1_000_000)
         if self.compression not in ("lz4", "zstd", "none"):
             raise RecorderError(f"compression {self.compression!r} must be lz4, zstd or none")
-        _check("chunk_size", self.chunk_size, 64 * 1024, 64 * 1024 * 1024)
-        _check("flush_interval_s", self.flush_interval_s, 0.05, 60.0)
-        _check("health_interval_s", self.health_interval_s, 0.1, 60.0)
-        _check("spring_rate_hz", self.spring_rate_hz, 1.0, 2000.0)
-        _check("servo_rate_hz", self.servo_rate_hz, 1.0, 200.0)
-        _check("tf_every", self.tf_every, 1, 500)
-        _check("robot_poll_s", self.robot_poll_s, 0.0001, 0.002)
+        _OPTIONS.check_range("chunk_size", self.chunk_size, 64 * 1024, 64 * 1024 * 1024)
+        _OPTIONS.check_range("flush_interval_s", self.flush_interval_s, 0.05, 60.0)
+        _OPTIONS.check_range("health_interval_s", self.health_interval_s, 0.1, 60.0)
+        _OPTIONS.check_range("spring_rate_hz", self.spring_rate_hz, 1.0, 2000.0)
+        _OPTIONS.check_range("servo_rate_hz", self.servo_rate_hz, 1.0, 200.0)
+        _OPTIONS.check_range("tf_every", self.tf_every, 1, 500)
+        _OPTIONS.check_range("robot_poll_s", self.robot_poll_s, 0.0001, 0.002)
         if self.robot_stream not in ("rtde", "ur_rtde"):
             raise RecorderError(f"robot_stream {self.robot_stream!r} must be 'rtde' or 'ur_rtde'")
-        _check("gil_switch_interval_s", self.gil_switch_interval_s, 0.0001, 0.01)
+        _OPTIONS.check_range("gil_switch_interval_s", self.gil_switch_interval_s, 0.0001, 0.01)
 
     @property
     def pose_count(self) -> int:

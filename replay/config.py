@@ -9,22 +9,27 @@ checks speeds against them at plan time). A ``replay.toml`` with tables ``[plan]
 
 from __future__ import annotations
 
-import tomllib
-from dataclasses import dataclass, field, fields
-from typing import TYPE_CHECKING, Any, TypeVar
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable, load_config
 from replay.errors import ReplayError
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
     from pathlib import Path
 
-_T = TypeVar("_T")
+
+def _table(name: str) -> ConfigTable:
+    return ConfigTable(name, document="replay", error=ReplayError)
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ReplayError(f"replay {name} = {value!r} must be a number in [{low}, {high}]")
+_PLAN: Final = _table("plan")
+_LOOP: Final = _table("loop")
+_SITE: Final = _table("site")
+_PREFLIGHT: Final = _table("preflight")
+_MONITORS: Final = _table("monitors")
+_REPLAY: Final = _table("")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -52,17 +57,17 @@ class PlanConfig:
     """Largest joint change between two samples 5 mm apart (a larger one is a wrist flip)."""
 
     def __post_init__(self) -> None:
-        _check("plan.standoff_m", self.standoff_m, 0.005, 0.2)
-        _check("plan.push_margin_m", self.push_margin_m, 0.0, 0.03)
-        _check("plan.transit_clearance_m", self.transit_clearance_m, 0.01, 0.5)
-        _check("plan.min_clearance_m", self.min_clearance_m, 0.0, 0.1)
-        _check("plan.descent_speed_m_s", self.descent_speed_m_s, 0.001, 0.05)
-        _check("plan.retract_speed_m_s", self.retract_speed_m_s, 0.001, 0.1)
-        _check("plan.transit_speed_m_s", self.transit_speed_m_s, 0.01, 1.0)
-        _check("plan.acceleration_m_s2", self.acceleration_m_s2, 0.05, 2.0)
-        _check("plan.check_height_m", self.check_height_m, 0.2, 0.6)
-        _check("plan.path_step_m", self.path_step_m, 0.001, 0.05)
-        _check("plan.max_joint_step_rad", self.max_joint_step_rad, 0.01, 0.5)
+        _PLAN.check_range("standoff_m", self.standoff_m, 0.005, 0.2)
+        _PLAN.check_range("push_margin_m", self.push_margin_m, 0.0, 0.03)
+        _PLAN.check_range("transit_clearance_m", self.transit_clearance_m, 0.01, 0.5)
+        _PLAN.check_range("min_clearance_m", self.min_clearance_m, 0.0, 0.1)
+        _PLAN.check_range("descent_speed_m_s", self.descent_speed_m_s, 0.001, 0.05)
+        _PLAN.check_range("retract_speed_m_s", self.retract_speed_m_s, 0.001, 0.1)
+        _PLAN.check_range("transit_speed_m_s", self.transit_speed_m_s, 0.01, 1.0)
+        _PLAN.check_range("acceleration_m_s2", self.acceleration_m_s2, 0.05, 2.0)
+        _PLAN.check_range("check_height_m", self.check_height_m, 0.2, 0.6)
+        _PLAN.check_range("path_step_m", self.path_step_m, 0.001, 0.05)
+        _PLAN.check_range("max_joint_step_rad", self.max_joint_step_rad, 0.01, 0.5)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -101,19 +106,19 @@ class LoopConfig:
     """> 0: run the replay's threads ``SCHED_FIFO`` at this priority (``replay.realtime``)."""
 
     def __post_init__(self) -> None:
-        _check("loop.rate_hz", self.rate_hz, 200.0, 1000.0)
-        _check("loop.kp", self.kp, 0.0, 0.95)
-        _check("loop.ki_per_s", self.ki_per_s, 0.0, 100.0)
-        _check("loop.kd_s", self.kd_s, 0.0, 0.05)
-        _check("loop.max_speed_mm_s", self.max_speed_mm_s, 1.0, 80.0)
-        _check("loop.min_mm", self.min_mm, 0.0, 27.0)
-        _check("loop.max_mm", self.max_mm, self.min_mm, 27.0)
-        _check("loop.hold_mm", self.hold_mm, self.min_mm, self.max_mm)
-        _check("loop.retract_mm", self.retract_mm, 0.0, self.hold_mm)
-        _check("loop.contact_mm", self.contact_mm, 0.05, 3.0)
-        _check("loop.setpoint_slew_n_s", self.setpoint_slew_n_s, 0.5, 1000.0)
-        _check("loop.servo_state_hz", self.servo_state_hz, 1.0, 50.0)
-        _check("loop.realtime_priority", self.realtime_priority, 0, 90)
+        _LOOP.check_range("rate_hz", self.rate_hz, 200.0, 1000.0)
+        _LOOP.check_range("kp", self.kp, 0.0, 0.95)
+        _LOOP.check_range("ki_per_s", self.ki_per_s, 0.0, 100.0)
+        _LOOP.check_range("kd_s", self.kd_s, 0.0, 0.05)
+        _LOOP.check_range("max_speed_mm_s", self.max_speed_mm_s, 1.0, 80.0)
+        _LOOP.check_range("min_mm", self.min_mm, 0.0, 27.0)
+        _LOOP.check_range("max_mm", self.max_mm, self.min_mm, 27.0)
+        _LOOP.check_range("hold_mm", self.hold_mm, self.min_mm, self.max_mm)
+        _LOOP.check_range("retract_mm", self.retract_mm, 0.0, self.hold_mm)
+        _LOOP.check_range("contact_mm", self.contact_mm, 0.05, 3.0)
+        _LOOP.check_range("setpoint_slew_n_s", self.setpoint_slew_n_s, 0.5, 1000.0)
+        _LOOP.check_range("servo_state_hz", self.servo_state_hz, 1.0, 50.0)
+        _LOOP.check_range("realtime_priority", self.realtime_priority, 0, 90)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,11 +136,11 @@ class SiteConfig:
     settle_timeout_s: float = 4.0
 
     def __post_init__(self) -> None:
-        _check("site.dwell_s", self.dwell_s, 0.2, 120.0)
-        _check("site.guard_fraction", self.guard_fraction, 0.1, 0.95)
-        _check("site.settle_tolerance_n", self.settle_tolerance_n, 0.02, 2.0)
-        _check("site.settle_hold_s", self.settle_hold_s, 0.0, 5.0)
-        _check("site.settle_timeout_s", self.settle_timeout_s, 0.5, 60.0)
+        _SITE.check_range("dwell_s", self.dwell_s, 0.2, 120.0)
+        _SITE.check_range("guard_fraction", self.guard_fraction, 0.1, 0.95)
+        _SITE.check_range("settle_tolerance_n", self.settle_tolerance_n, 0.02, 2.0)
+        _SITE.check_range("settle_hold_s", self.settle_hold_s, 0.0, 5.0)
+        _SITE.check_range("settle_timeout_s", self.settle_timeout_s, 0.5, 60.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -150,8 +155,8 @@ class PreflightConfig:
     replay; a subject that did move fails every attempt."""
 
     def __post_init__(self) -> None:
-        _check("preflight.frames", self.frames, 1, 30)
-        _check("preflight.attempts_s", self.attempts_s, 0.0, 60.0)
+        _PREFLIGHT.check_range("frames", self.frames, 1, 30)
+        _PREFLIGHT.check_range("attempts_s", self.attempts_s, 0.0, 60.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -182,26 +187,20 @@ class MonitorConfig:
     duty_budget_fraction: float = 0.8
 
     def __post_init__(self) -> None:
-        _check("monitors.rate_hz", self.rate_hz, 50.0, 1000.0)
-        _check("monitors.crosscheck_tolerance_n", self.crosscheck_tolerance_n, 0.1, 20.0)
-        _check("monitors.crosscheck_fraction", self.crosscheck_fraction, 0.0, 1.0)
-        _check("monitors.crosscheck_hold_s", self.crosscheck_hold_s, 0.0, 2.0)
-        _check("monitors.audio_stale_s", self.audio_stale_s, 0.05, 10.0)
-        _check("monitors.robot_sample_hz", self.robot_sample_hz, 10.0, 500.0)
-        _check("monitors.watchdog_hz", self.watchdog_hz, 1.0, 100.0)
-        _check("monitors.watchdog_kick_hz", self.watchdog_kick_hz, 2 * self.watchdog_hz, 500.0)
-        _check("monitors.servo_rated_load_n", self.servo_rated_load_n, 1.0, 1000.0)
-        _check("monitors.servo_overload_duty", self.servo_overload_duty, 0.0, 1.0)
-        _check("monitors.servo_overload_budget_s", self.servo_overload_budget_s, 0.0, 3600.0)
-        _check("monitors.duty_budget_fraction", self.duty_budget_fraction, 0.0, 1.0)
-
-
-def _build(cls: type[_T], table: Mapping[str, Any], name: str) -> _T:
-    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ReplayError(f"unknown replay [{name}] keys {unknown}; known: {sorted(known)}")
-    return cls(**dict(table))
+        _MONITORS.check_range("rate_hz", self.rate_hz, 50.0, 1000.0)
+        _MONITORS.check_range("crosscheck_tolerance_n", self.crosscheck_tolerance_n, 0.1, 20.0)
+        _MONITORS.check_range("crosscheck_fraction", self.crosscheck_fraction, 0.0, 1.0)
+        _MONITORS.check_range("crosscheck_hold_s", self.crosscheck_hold_s, 0.0, 2.0)
+        _MONITORS.check_range("audio_stale_s", self.audio_stale_s, 0.05, 10.0)
+        _MONITORS.check_range("robot_sample_hz", self.robot_sample_hz, 10.0, 500.0)
+        _MONITORS.check_range("watchdog_hz", self.watchdog_hz, 1.0, 100.0)
+        _MONITORS.check_range(
+            "watchdog_kick_hz", self.watchdog_kick_hz, 2 * self.watchdog_hz, 500.0
+        )
+        _MONITORS.check_range("servo_rated_load_n", self.servo_rated_load_n, 1.0, 1000.0)
+        _MONITORS.check_range("servo_overload_duty", self.servo_overload_duty, 0.0, 1.0)
+        _MONITORS.check_range("servo_overload_budget_s", self.servo_overload_budget_s, 0.0, 3600.0)
+        _MONITORS.check_range("duty_budget_fraction", self.duty_budget_fraction, 0.0, 1.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -217,25 +216,24 @@ class ReplayConfig:
     @classmethod
     def from_toml(cls, doc: Mapping[str, Any]) -> ReplayConfig:
         """Build from a parsed ``replay.toml``; unknown tables and keys are refused by name."""
-        unknown = sorted(set(doc) - {"plan", "loop", "site", "preflight", "monitors"})
-        if unknown:
-            raise ReplayError(f"unknown replay config tables {unknown}")
+        tables = ("plan", "loop", "site", "preflight", "monitors")
+        _REPLAY.refuse_unknown(doc, tables)
+        _REPLAY.require_tables(doc, tables)
         return cls(
-            plan=_build(PlanConfig, doc.get("plan", {}), "plan"),
-            loop=_build(LoopConfig, doc.get("loop", {}), "loop"),
-            site=_build(SiteConfig, doc.get("site", {}), "site"),
-            preflight=_build(PreflightConfig, doc.get("preflight", {}), "preflight"),
-            monitors=_build(MonitorConfig, doc.get("monitors", {}), "monitors"),
+            plan=_PLAN.build(PlanConfig, doc.get("plan", {})),
+            loop=_LOOP.build(LoopConfig, doc.get("loop", {})),
+            site=_SITE.build(SiteConfig, doc.get("site", {})),
+            preflight=_PREFLIGHT.build(PreflightConfig, doc.get("preflight", {})),
+            monitors=_MONITORS.build(MonitorConfig, doc.get("monitors", {})),
         )
 
     @classmethod
     def load(cls, path: Path) -> ReplayConfig:
         """Read a ``replay.toml``."""
-        try:
-            doc = tomllib.loads(path.read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError) as err:
-            raise ReplayError(f"cannot read the replay config {path}: {err}") from err
-        try:
-            return cls.from_toml(doc)
-        except TypeError as err:
-            raise ReplayError(f"{path}: {err}") from err
+        return load_config(
+            path,
+            cls.from_toml,
+            what="replay config",
+            hint="check the path; docs/replay.md lists every option and its default",
+            error=ReplayError,
+        )

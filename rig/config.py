@@ -25,15 +25,13 @@ Nothing else differs.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from formats.errors import AuscultError
-from formats.geometry import Matrix, check_transform, pose_vector_to_matrix
+from formats.config import ConfigTable, load_config, parse_transform
+from formats.geometry import pose_vector_to_matrix
 from formats.metadata import CALIBRATION_SOURCES, Calibration
 from rig.daq.config import DaqConfig
 from rig.errors import ConfigError
@@ -46,6 +44,7 @@ from rig.ur.config import UrConfig
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
+    from pathlib import Path
 
 CAD_CALIBRATION: Final = Calibration(
     T_tool0_camera=pose_vector_to_matrix([0.0, 0.06, 0.04, 0.0, 0.0, math.pi / 2]),
@@ -59,37 +58,16 @@ CAD_CALIBRATION: Final = Calibration(
 _TRANSFORMS: Final = ("T_tool0_camera", "T_tool0_stethoscope", "T_tool0_netft")
 
 
-def parse_transform(value: object, name: str) -> Matrix:
-    """A 4x4 rigid transform from a pose vector ``[x, y, z, rx, ry, rz]`` or a 4x4 matrix."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"{name} = {value!r} is not a list of numbers") from err
-    if array.shape == (6,):
-        if not np.all(np.isfinite(array)):
-            raise ConfigError(f"{name} = {value!r} must be finite")
-        return pose_vector_to_matrix(array)
-    if array.shape == (4, 4):
-        try:
-            return check_transform(array, name=name)
-        except AuscultError as err:
-            raise ConfigError(str(err)) from err
-    raise ConfigError(
-        f"{name} must be a pose [x, y, z, rx, ry, rz] (metres, axis-angle radians) or a 4x4 "
-        f"matrix, got shape {array.shape}"
-    )
-
-
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"{name} = {value!r} must be a number in [{low}, {high}]")
+_SAFETY: Final = ConfigTable("safety")
+_CALIBRATION: Final = ConfigTable("calibration")
+_RIG: Final = ConfigTable("")
 
 
 def _xyz(name: str, value: object) -> tuple[float, float, float]:
     if not isinstance(value, list | tuple) or len(value) != 3:
-        raise ConfigError(f"{name} = {value!r} must be [x, y, z] in metres")
+        raise ConfigError(f"safety.{name} = {value!r} must be [x, y, z] in metres")
     for v in value:
-        _check(name, v, -5.0, 5.0)
+        _SAFETY.check_range(name, v, -5.0, 5.0)
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
@@ -122,11 +100,11 @@ class SafetyLimits:
     the subject is taken to have moved since the scan."""
 
     def __post_init__(self) -> None:
-        _check("safety.force_ceiling_n", self.force_ceiling_n, 0.5, 100.0)
-        _check("safety.max_site_force_n", self.max_site_force_n, 0.1, self.force_ceiling_n)
-        _check("safety.max_spring_compression_m", self.max_spring_compression_m, 0.001, 0.03)
-        lo = _xyz("safety.workspace_min_m", self.workspace_min_m)
-        hi = _xyz("safety.workspace_max_m", self.workspace_max_m)
+        _SAFETY.check_range("force_ceiling_n", self.force_ceiling_n, 0.5, 100.0)
+        _SAFETY.check_range("max_site_force_n", self.max_site_force_n, 0.1, self.force_ceiling_n)
+        _SAFETY.check_range("max_spring_compression_m", self.max_spring_compression_m, 0.001, 0.03)
+        lo = _xyz("workspace_min_m", self.workspace_min_m)
+        hi = _xyz("workspace_max_m", self.workspace_max_m)
         if not all(a < b for a, b in zip(lo, hi, strict=True)):
             raise ConfigError(
                 f"safety.workspace_min_m {list(lo)} must be below workspace_max_m {list(hi)} "
@@ -134,13 +112,13 @@ class SafetyLimits:
             )
         object.__setattr__(self, "workspace_min_m", lo)
         object.__setattr__(self, "workspace_max_m", hi)
-        _check("safety.max_linear_speed_m_s", self.max_linear_speed_m_s, 0.001, 1.0)
-        _check("safety.near_body_distance_m", self.near_body_distance_m, 0.0, 0.5)
-        _check(
-            "safety.near_body_speed_m_s", self.near_body_speed_m_s, 0.001, self.max_linear_speed_m_s
+        _SAFETY.check_range("max_linear_speed_m_s", self.max_linear_speed_m_s, 0.001, 1.0)
+        _SAFETY.check_range("near_body_distance_m", self.near_body_distance_m, 0.0, 0.5)
+        _SAFETY.check_range(
+            "near_body_speed_m_s", self.near_body_speed_m_s, 0.001, self.max_linear_speed_m_s
         )
-        _check("safety.stale_after_s", self.stale_after_s, 0.001, 10.0)
-        _check("safety.subject_moved_rms_m", self.subject_moved_rms_m, 0.0005, 0.1)
+        _SAFETY.check_range("stale_after_s", self.stale_after_s, 0.001, 10.0)
+        _SAFETY.check_range("subject_moved_rms_m", self.subject_moved_rms_m, 0.0005, 0.1)
 
     def in_workspace(self, point_m: Any) -> bool:
         """Whether a point (3,) in ``base`` lies inside the workspace box."""
@@ -150,23 +128,19 @@ class SafetyLimits:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> SafetyLimits:
         """Build from the ``[safety]`` table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown safety keys {unknown}; known: {sorted(known)}")
+        _SAFETY.refuse_unknown(table, (f.name for f in fields(cls)))
         values = dict(table)
         for key in ("workspace_min_m", "workspace_max_m"):
             if key in values:
-                values[key] = _xyz(f"safety.{key}", values[key])
+                values[key] = _xyz(key, values[key])
         return cls(**values)
 
 
 def calibration_from_toml(table: Mapping[str, Any]) -> Calibration:
     """The ``[calibration]`` table as a session :class:`~formats.metadata.Calibration`."""
-    known = {*_TRANSFORMS, "spring_constant_n_per_m", "source", "calibrated_on", "notes"}
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ConfigError(f"unknown calibration keys {unknown}; known: {sorted(known)}")
+    _CALIBRATION.refuse_unknown(
+        table, {*_TRANSFORMS, "spring_constant_n_per_m", "source", "calibrated_on", "notes"}
+    )
     missing = [k for k in ("T_tool0_camera", "T_tool0_stethoscope") if k not in table]
     if missing:
         raise ConfigError(
@@ -177,7 +151,7 @@ def calibration_from_toml(table: Mapping[str, Any]) -> Calibration:
     if source not in CALIBRATION_SOURCES:
         raise ConfigError(f"calibration.source = {source!r} must be one of {CALIBRATION_SOURCES}")
     spring = table.get("spring_constant_n_per_m", 900.0)
-    _check("calibration.spring_constant_n_per_m", spring, 10.0, 100_000.0)
+    _CALIBRATION.check_range("spring_constant_n_per_m", spring, 10.0, 100_000.0)
     netft = table.get("T_tool0_netft")
     return Calibration(
         T_tool0_camera=parse_transform(table["T_tool0_camera"], "calibration.T_tool0_camera"),
@@ -252,17 +226,10 @@ class RigConfig:
     @classmethod
     def from_toml(cls, doc: Mapping[str, Any]) -> RigConfig:
         """Build from a parsed ``rig.toml``; unknown keys and tables are refused by name."""
-        known = {"name", "calibration", "safety", *_DEVICE_TABLES}
-        unknown = sorted(set(doc) - known)
-        if unknown:
-            raise ConfigError(
-                f"unknown rig config keys or tables {unknown}; known: {sorted(known)}"
-            )
+        _RIG.refuse_unknown(doc, {"name", "calibration", "safety", *_DEVICE_TABLES})
         if "ur" not in doc:
             raise ConfigError("the rig config needs a [ur] table with the robot's host")
-        for name in ("calibration", "safety", *_DEVICE_TABLES):
-            if name in doc and not isinstance(doc[name], dict):
-                raise ConfigError(f"[{name}] must be a table, got {doc[name]!r}")
+        _RIG.require_tables(doc, ("calibration", "safety", *_DEVICE_TABLES))
         calibration = (
             calibration_from_toml(doc["calibration"]) if "calibration" in doc else CAD_CALIBRATION
         )
@@ -276,22 +243,12 @@ class RigConfig:
     @classmethod
     def load(cls, path: str | Path) -> RigConfig:
         """Read a ``rig.toml``; every error names the file."""
-        p = Path(path)
-        try:
-            doc = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError as err:
-            raise ConfigError(
-                f"rig config {p} does not exist; start from examples/rig.toml "
-                "(or use --rig sim for the virtual rig)"
-            ) from err
-        except (OSError, UnicodeDecodeError) as err:
-            raise ConfigError(f"cannot read the rig config {p}: {err}") from err
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{p} is not valid TOML: {err}") from err
-        try:
-            return cls.from_toml(doc)
-        except (ConfigError, TypeError, ValueError) as err:
-            raise ConfigError(f"{p}: {err}") from err
+        return load_config(
+            path,
+            cls.from_toml,
+            what="rig config",
+            hint="start from examples/rig.toml (or use --rig sim for the virtual rig)",
+        )
 
     def with_endpoints(self, ready: ReadyFile) -> RigConfig:
         """The same rig with every device pointed at a virtual rig's endpoints (nothing else).

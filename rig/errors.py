@@ -5,7 +5,20 @@ Drivers translate SDK and socket exceptions into these at their boundary (``rais
 so that callers (recorder, replay) handle one family of errors whatever the device.
 """
 
-from formats.errors import AuscultError
+from formats.errors import AuscultError, ConfigError
+
+__all__ = [  # ConfigError lives in formats, beside the config toolkit every area shares
+    "ConfigError",
+    "DeviceConnectionError",
+    "DeviceError",
+    "DeviceTimeoutError",
+    "JointLimitError",
+    "KinematicsError",
+    "MissingSdkError",
+    "MotionError",
+    "SingularityError",
+    "UnreachablePoseError",
+]
 
 
 class DeviceError(AuscultError):
@@ -26,10 +39,6 @@ class MissingSdkError(DeviceError):
 
 class MotionError(DeviceError):
     """The robot refused, aborted or failed a motion (protective stop, program stopped, ...)."""
-
-
-class ConfigError(AuscultError):
-    """A rig configuration value is missing or outside its allowed range."""
 
 
 class KinematicsError(AuscultError):

@@ -23,15 +23,12 @@ option with its default; ``docs/virtual-rig.md`` explains them.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from formats.errors import AuscultError
-from formats.geometry import Matrix, check_transform, pose_vector_to_matrix
+from formats.config import ConfigTable, load_config, parse_transform
 from rig.errors import ConfigError
 from rig.l515.modes import COLOR_RESOLUTIONS, DEPTH_RESOLUTIONS, FRAME_RATES
 from simulator.daq.config import DaqSimConfig
@@ -43,6 +40,9 @@ from simulator.ur.config import UrSimConfig
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
+    from pathlib import Path
+
+    from formats.geometry import Matrix
 
 CAMERA_PORT: Final = 50515
 """Default port of the virtual L515's frame channel."""
@@ -64,35 +64,10 @@ CAD_T_TOOL0_STETHOSCOPE: Final = (0.0, 0.0, 0.18, 0.0, 0.0, 0.0)
 CAD_T_TOOL0_NETFT: Final = (0.0, 0.0, 0.01, 0.0, 0.0, 0.0)
 
 
-def _check(table: str, name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"sim {table}{name} = {value!r} must be a number in [{low}, {high}]")
-
-
-def _known_keys(table: str, cls: type, values: Mapping[str, Any]) -> None:
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ConfigError(f"unknown sim {table} keys {unknown}; known: {sorted(known)}")
-
-
-def transform_value(value: object, name: str) -> Matrix:
-    """A 4x4 transform from TOML: a UR pose vector ``[x, y, z, rx, ry, rz]`` or a 4x4 matrix."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"{name} = {value!r} is not a list of numbers") from err
-    if array.shape == (6,):
-        return pose_vector_to_matrix(array)
-    if array.shape == (4, 4):
-        try:
-            return check_transform(array, name=name)
-        except AuscultError as err:
-            raise ConfigError(str(err)) from err
-    raise ConfigError(
-        f"{name} must be a pose [x, y, z, rx, ry, rz] (metres, axis-angle radians) or a 4x4 "
-        f"matrix, got shape {array.shape}"
-    )
+_SIM: Final = ConfigTable("", document="sim")
+_BODY: Final = ConfigTable("body", document="sim")
+_MOUNTING: Final = ConfigTable("calibration", document="sim")
+_CAMERA: Final = ConfigTable("camera", document="sim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,9 +102,9 @@ class BodySimConfig:
             raise ConfigError(
                 f"sim body.markers = {self.markers!r} must be dot, cross, ring or none"
             )
-        _check("body.", "seed", self.seed, 0, 2**32 - 1)
-        _check("body.", "placement_seed", self.placement_seed, 0, 2**32 - 1)
-        _check("body.", "front_edge_mm", self.front_edge_mm, 1.0, 20.0)
+        _BODY.check_range("seed", self.seed, 0, 2**32 - 1)
+        _BODY.check_range("placement_seed", self.placement_seed, 0, 2**32 - 1)
+        _BODY.check_range("front_edge_mm", self.front_edge_mm, 1.0, 20.0)
 
     @property
     def generated(self) -> bool:
@@ -139,8 +114,7 @@ class BodySimConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> BodySimConfig:
         """Build from the ``[body]`` table."""
-        _known_keys("body", cls, table)
-        return cls(**dict(table))
+        return _BODY.build(cls, table)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -169,23 +143,23 @@ class MountingSimConfig:
             # One canonical form (the 16 values of the matrix, row-major), however it was given.
             matrix = self.transform(name)
             object.__setattr__(self, name, tuple(float(v) for v in matrix.reshape(-1)))
-        _check("calibration.", "camera_error_mm", self.camera_error_mm, 0.0, 100.0)
-        _check("calibration.", "camera_error_deg", self.camera_error_deg, 0.0, 45.0)
-        _check("calibration.", "error_seed", self.error_seed, 0, 2**32 - 1)
+        _MOUNTING.check_range("camera_error_mm", self.camera_error_mm, 0.0, 100.0)
+        _MOUNTING.check_range("camera_error_deg", self.camera_error_deg, 0.0, 45.0)
+        _MOUNTING.check_range("error_seed", self.error_seed, 0, 2**32 - 1)
 
     def transform(self, name: str) -> Matrix:
         """One of the nominal transforms as a 4x4 matrix."""
         value = np.asarray(getattr(self, name), dtype=np.float64)
-        return transform_value(value.reshape(4, 4) if value.size == 16 else value, name)
+        return parse_transform(value.reshape(4, 4) if value.size == 16 else value, name)
 
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> MountingSimConfig:
         """Build from the ``[calibration]`` table (matrices may be nested 4x4 lists)."""
-        _known_keys("calibration", cls, table)
+        _MOUNTING.refuse_unknown(table, (f.name for f in fields(cls)))
         values = dict(table)
         for name in ("T_tool0_camera", "T_tool0_stethoscope", "T_tool0_netft"):
             if name in values:
-                matrix = transform_value(values[name], f"sim calibration.{name}")
+                matrix = parse_transform(values[name], f"sim calibration.{name}")
                 values[name] = tuple(float(v) for v in matrix.reshape(-1))
         return cls(**values)
 
@@ -206,7 +180,7 @@ class CameraSimConfig:
     """Multiplies the Gaussian depth noise (0: ideal depth, for geometry checks)."""
 
     def __post_init__(self) -> None:
-        _check("camera.", "port", self.port, 0, 65535)
+        _CAMERA.check_range("port", self.port, 0, 65535)
         depth = tuple(self.depth_resolution)
         color = tuple(self.color_resolution)
         if depth not in DEPTH_RESOLUTIONS:
@@ -225,14 +199,13 @@ class CameraSimConfig:
             raise ConfigError(f"sim camera.fps = {self.fps!r} must be one of {FRAME_RATES}")
         if not self.serial:
             raise ConfigError("sim camera.serial must not be empty")
-        _check("camera.", "seed", self.seed, 0, 2**32 - 1)
-        _check("camera.", "noise_scale", self.noise_scale, 0.0, 10.0)
+        _CAMERA.check_range("seed", self.seed, 0, 2**32 - 1)
+        _CAMERA.check_range("noise_scale", self.noise_scale, 0.0, 10.0)
 
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> CameraSimConfig:
         """Build from the ``[camera]`` table."""
-        _known_keys("camera", cls, table)
-        return cls(**dict(table))
+        return _CAMERA.build(cls, table)
 
 
 def _default_servo() -> MightyZapSimConfig:
@@ -291,9 +264,9 @@ class SimConfig:
                 f"sim host = {self.host!r} must be a loopback address 127.x.y.z: the virtual "
                 "rig serves this machine only"
             )
-        _check("", "tick_hz", self.tick_hz, 50.0, 2000.0)
-        _check("", "rt_priority", self.rt_priority, 0, 99)
-        _check("", "side_channel_port", self.side_channel_port, 0, 65535)
+        _SIM.check_range("tick_hz", self.tick_hz, 50.0, 2000.0)
+        _SIM.check_range("rt_priority", self.rt_priority, 0, 99)
+        _SIM.check_range("side_channel_port", self.side_channel_port, 0, 65535)
         if abs(self.ur.tick_hz - self.tick_hz) > 1e-9:
             object.__setattr__(self, "ur", replace(self.ur, tick_hz=self.tick_hz))
         hosts = {
@@ -325,20 +298,14 @@ class SimConfig:
             "endeffector": EndEffectorConfig,
         }
         scalars = {f.name for f in fields(cls)} - set(tables)
-        unknown = sorted(set(doc) - scalars - set(tables))
-        if unknown:
-            raise ConfigError(
-                f"unknown sim.toml keys or tables {unknown}; keys: {sorted(scalars)}, "
-                f"tables: {sorted(tables)}"
-            )
+        _SIM.refuse_unknown(doc, scalars | set(tables))
+        _SIM.require_tables(doc, tables)
         values: dict[str, Any] = {k: doc[k] for k in scalars if k in doc}
         host = str(values.get("host", "127.0.0.1"))
         for name, table_cls in tables.items():
             if name not in doc:
                 continue
             table = doc[name]
-            if not isinstance(table, dict):
-                raise ConfigError(f"sim.toml: [{name}] must be a table, got {table!r}")
             if "host" in table:
                 raise ConfigError(
                     f"sim.toml: [{name}] host is not configurable; every server binds the "
@@ -353,20 +320,6 @@ class SimConfig:
     @classmethod
     def load(cls, path: str | Path) -> SimConfig:
         """Read a ``sim.toml`` file."""
-        p = Path(path)
-        try:
-            doc = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError as err:
-            raise ConfigError(
-                f"sim config {p} does not exist; see examples/sim.toml for every option"
-            ) from err
-        except (OSError, UnicodeDecodeError) as err:
-            raise ConfigError(f"cannot read the sim config {p}: {err}") from err
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{p} is not valid TOML: {err}") from err
-        try:
-            return cls.from_toml(doc)
-        except ConfigError as err:
-            raise ConfigError(f"{p}: {err}") from err
-        except (TypeError, ValueError) as err:
-            raise ConfigError(f"{p}: {err}") from err
+        return load_config(
+            path, cls.from_toml, what="sim config", hint="see examples/sim.toml for every option"
+        )

@@ -19,7 +19,6 @@ from __future__ import annotations
 import statistics
 import tempfile
 import time
-import tomllib
 from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -223,11 +222,7 @@ def _exam_session(folder: Path, side: SideChannelClient, sim_config: Path | None
     )  # fmt: skip
     (folder / "processed").mkdir()
     formats_targets.write_targets(doc, folder / "processed" / "targets.json")
-    config = (
-        SimConfig.load(sim_config)
-        if sim_config is not None
-        else SimConfig.from_toml(tomllib.loads(""))
-    )
+    config = SimConfig.load(sim_config) if sim_config is not None else SimConfig()
     mesh = build_patient(config.body).placed.body_mesh
     shift = np.asarray(truth["virtual_rig"]["shift_m"])
     o3d.io.write_triangle_mesh(

@@ -8,7 +8,6 @@ out. Stages run in the order of :data:`STAGES`; ``--stage NAME`` runs one. The l
 from __future__ import annotations
 
 import math
-import tomllib
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path  # noqa: TC003 - typer reads the annotations at run time
@@ -26,6 +25,7 @@ from auscult.commands.process_landing import (
     run_landing_stage,
 )
 from auscult.console import ProgressCallback, console, err_console, progress_bar
+from formats.config import load_toml
 from formats.errors import AuscultError
 from processing.batch import ProcessOptions
 from processing.errors import ProcessingError
@@ -75,10 +75,9 @@ def rig_calibration(rig: Path) -> CalibrationOverride:
     """``T_tool0_camera`` from a rig config's ``[calibration]`` table."""
     from rig.config import calibration_from_toml  # noqa: PLC0415 - only with --rig
 
-    try:
-        doc = tomllib.loads(rig.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ProcessingError(f"cannot read the rig config {rig}: {err}") from err
+    doc = load_toml(
+        rig, what="rig config", hint="start from examples/rig.toml", error=ProcessingError
+    )
     if "calibration" not in doc:
         raise ProcessingError(
             f"{rig} has no [calibration] table; add one (see examples/rig.toml) or run "

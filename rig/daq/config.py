@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any, Literal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Final, Literal
 
+from formats.config import ConfigTable
 from rig.daq.distance import DistanceCalibration
 from rig.errors import ConfigError
 
@@ -12,9 +13,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"daq.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("daq")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,12 +45,12 @@ class DaqConfig:
     def __post_init__(self) -> None:
         if self.backend not in ("sim", "dwfpy"):
             raise ConfigError(f"daq.backend = {self.backend!r} must be 'sim' or 'dwfpy'")
-        _check("port", self.port, 1, 65535)
-        _check("channel", self.channel, 0, 15)
-        _check("range_v", self.range_v, 0.1, 50.0)
-        _check("samples_per_read", self.samples_per_read, 1, 4096)
-        _check("sample_rate_hz", self.sample_rate_hz, 1.0, 100e6)
-        _check("timeout_s", self.timeout_s, 0.001, 10.0)
+        _TABLE.check_range("port", self.port, 1, 65535)
+        _TABLE.check_range("channel", self.channel, 0, 15)
+        _TABLE.check_range("range_v", self.range_v, 0.1, 50.0)
+        _TABLE.check_range("samples_per_read", self.samples_per_read, 1, 4096)
+        _TABLE.check_range("sample_rate_hz", self.sample_rate_hz, 1.0, 100e6)
+        _TABLE.check_range("timeout_s", self.timeout_s, 0.001, 10.0)
         self.calibration()  # validates the calibration fields
 
     def calibration(self) -> DistanceCalibration:
@@ -71,8 +70,4 @@ class DaqConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> DaqConfig:
         """Build from the ``[daq]`` TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown daq config keys {unknown}; known: {sorted(known)}")
-        return cls(**dict(table))
+        return _TABLE.build(cls, table)

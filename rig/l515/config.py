@@ -13,9 +13,10 @@ frame objects, intrinsics, units) is the same code path:
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any, Literal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Final, Literal
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 from rig.l515.modes import COLOR_RESOLUTIONS, DEPTH_RESOLUTIONS, FRAME_RATES
 
@@ -25,6 +26,9 @@ if TYPE_CHECKING:
 Backend = Literal["device", "virtual", "bag"]
 BACKENDS: tuple[Backend, ...] = ("device", "virtual", "bag")
 SERIAL_ENV = "AUSCULT_L515_SERIAL"
+
+
+_TABLE: Final = ConfigTable("camera")
 
 
 def _resolution(name: str, value: object) -> tuple[int, int]:
@@ -86,16 +90,9 @@ class L515Config:
         if self.backend in ("virtual", "bag") and not self.endpoint:
             what = "tcp://127.0.0.1:PORT or unix:PATH" if self.backend == "virtual" else "a path"
             raise ConfigError(f"camera.backend = {self.backend!r} needs camera.endpoint ({what})")
-        if not 1 <= self.frame_queue_size <= 64:
-            raise ConfigError(
-                f"camera.frame_queue_size = {self.frame_queue_size} must lie in [1, 64]"
-            )
-        if not 0.01 <= self.timeout_s <= 60.0:
-            raise ConfigError(f"camera.timeout_s = {self.timeout_s} must lie in [0.01, 60]")
-        if not 0.1 <= self.connect_timeout_s <= 120.0:
-            raise ConfigError(
-                f"camera.connect_timeout_s = {self.connect_timeout_s} must lie in [0.1, 120]"
-            )
+        _TABLE.check_range("frame_queue_size", self.frame_queue_size, 1, 64)
+        _TABLE.check_range("timeout_s", self.timeout_s, 0.01, 60.0)
+        _TABLE.check_range("connect_timeout_s", self.connect_timeout_s, 0.1, 120.0)
 
     @property
     def requested_serial(self) -> str | None:
@@ -109,8 +106,4 @@ class L515Config:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> L515Config:
         """Build from the ``[camera]`` TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown camera config keys {unknown}; known: {sorted(known)}")
-        return cls(**dict(table))
+        return _TABLE.build(cls, table)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 from rig.mightyzap.protocol import BAUD_RATE, MAX_ID, POSITION_STEPS
 
@@ -12,9 +13,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"servo.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("servo")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -42,12 +41,12 @@ class MightyZapConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.port, str) or not self.port:
             raise ConfigError(f"servo.port = {self.port!r} must be a serial device path")
-        _check("baud_rate", self.baud_rate, 1200, 1_000_000)
-        _check("servo_id", self.servo_id, 0, MAX_ID)
-        _check("timeout_s", self.timeout_s, 0.001, 10.0)
-        _check("restart_timeout_s", self.restart_timeout_s, 0.01, 60.0)
-        _check("stroke_mm", self.stroke_mm, 1.0, 200.0)
-        _check("position_steps", self.position_steps, 16, 65536)
+        _TABLE.check_range("baud_rate", self.baud_rate, 1200, 1_000_000)
+        _TABLE.check_range("servo_id", self.servo_id, 0, MAX_ID)
+        _TABLE.check_range("timeout_s", self.timeout_s, 0.001, 10.0)
+        _TABLE.check_range("restart_timeout_s", self.restart_timeout_s, 0.01, 60.0)
+        _TABLE.check_range("stroke_mm", self.stroke_mm, 1.0, 200.0)
+        _TABLE.check_range("position_steps", self.position_steps, 16, 65536)
 
     @property
     def mm_per_step(self) -> float:
@@ -57,8 +56,4 @@ class MightyZapConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> MightyZapConfig:
         """Build from the ``[servo]`` TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown servo config keys {unknown}; known: {sorted(known)}")
-        return cls(**dict(table))
+        return _TABLE.build(cls, table)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any, Literal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Final, Literal
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 from rig.netft.protocol import RDT_PORT
 
@@ -12,9 +13,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"netft.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("netft")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,23 +48,23 @@ class NetFTConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or not self.host.strip():
             raise ConfigError(f"netft.host = {self.host!r} must be a host name or IP address")
-        _check("rdt_port", self.rdt_port, 1, 65535)
-        _check("http_port", self.http_port, 1, 65535)
+        _TABLE.check_range("rdt_port", self.rdt_port, 1, 65535)
+        _TABLE.check_range("http_port", self.http_port, 1, 65535)
         if self.mode not in ("realtime", "buffered"):
             raise ConfigError(f"netft.mode = {self.mode!r} must be 'realtime' or 'buffered'")
-        _check("http_timeout_s", self.http_timeout_s, 0.01, 60.0)
-        _check("receive_timeout_s", self.receive_timeout_s, 0.001, 10.0)
-        _check("stale_after_s", self.stale_after_s, 0.001, 10.0)
-        _check("queue_capacity", self.queue_capacity, 1, 10_000_000)
-        _check("receive_buffer_bytes", self.receive_buffer_bytes, 4096, 1 << 28)
+        _TABLE.check_range("http_timeout_s", self.http_timeout_s, 0.01, 60.0)
+        _TABLE.check_range("receive_timeout_s", self.receive_timeout_s, 0.001, 10.0)
+        _TABLE.check_range("stale_after_s", self.stale_after_s, 0.001, 10.0)
+        _TABLE.check_range("queue_capacity", self.queue_capacity, 1, 10_000_000)
+        _TABLE.check_range("receive_buffer_bytes", self.receive_buffer_bytes, 4096, 1 << 28)
         if (self.counts_per_force is None) != (self.counts_per_torque is None):
             raise ConfigError(
                 "netft.counts_per_force and netft.counts_per_torque override the calibration "
                 "page together: give both or neither"
             )
         if self.counts_per_force is not None and self.counts_per_torque is not None:
-            _check("counts_per_force", self.counts_per_force, 1e-9, 1e12)
-            _check("counts_per_torque", self.counts_per_torque, 1e-9, 1e12)
+            _TABLE.check_range("counts_per_force", self.counts_per_force, 1e-9, 1e12)
+            _TABLE.check_range("counts_per_torque", self.counts_per_torque, 1e-9, 1e12)
 
     @property
     def has_calibration_override(self) -> bool:
@@ -75,8 +74,4 @@ class NetFTConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> NetFTConfig:
         """Build from the ``[netft]`` TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown netft config keys {unknown}; known: {sorted(known)}")
-        return cls(**dict(table))
+        return _TABLE.build(cls, table)

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any, Literal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Final, Literal
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"stethoscope.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("stethoscope")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -38,17 +37,13 @@ class StethoscopeConfig:
             raise ConfigError(
                 f"stethoscope.backend = {self.backend!r} must be 'sounddevice' or 'sim'"
             )
-        _check("port", self.port, 1, 65535)
-        _check("sample_rate_hz", self.sample_rate_hz, 8000, 192_000)
-        _check("chunk_frames", self.chunk_frames, 16, 65536)
-        _check("queue_chunks", self.queue_chunks, 1, 1_000_000)
-        _check("timeout_s", self.timeout_s, 0.01, 60.0)
+        _TABLE.check_range("port", self.port, 1, 65535)
+        _TABLE.check_range("sample_rate_hz", self.sample_rate_hz, 8000, 192_000)
+        _TABLE.check_range("chunk_frames", self.chunk_frames, 16, 65536)
+        _TABLE.check_range("queue_chunks", self.queue_chunks, 1, 1_000_000)
+        _TABLE.check_range("timeout_s", self.timeout_s, 0.01, 60.0)
 
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> StethoscopeConfig:
         """Build from the ``[stethoscope]`` TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown stethoscope config keys {unknown}; known: {sorted(known)}")
-        return cls(**dict(table))
+        return _TABLE.build(cls, table)

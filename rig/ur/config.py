@@ -8,17 +8,16 @@ clipped to them and logged); the ``stop_*`` decelerations are what an abort uses
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"ur.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("ur")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -62,41 +61,48 @@ class UrConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or not self.host.strip():
             raise ConfigError(f"ur.host = {self.host!r} must be a host name or IP address")
-        _check("dashboard_timeout_s", self.dashboard_timeout_s, 0.1, 60.0)
-        _check("linear_speed_m_s", self.linear_speed_m_s, 0.001, self.max_linear_speed_m_s)
-        _check(
+        _TABLE.check_range("dashboard_timeout_s", self.dashboard_timeout_s, 0.1, 60.0)
+        _TABLE.check_range(
+            "linear_speed_m_s", self.linear_speed_m_s, 0.001, self.max_linear_speed_m_s
+        )
+        _TABLE.check_range(
             "linear_acceleration_m_s2",
             self.linear_acceleration_m_s2,
             0.001,
             self.max_linear_acceleration_m_s2,
         )
-        _check("joint_speed_rad_s", self.joint_speed_rad_s, 0.001, self.max_joint_speed_rad_s)
-        _check(
+        _TABLE.check_range(
+            "joint_speed_rad_s", self.joint_speed_rad_s, 0.001, self.max_joint_speed_rad_s
+        )
+        _TABLE.check_range(
             "joint_acceleration_rad_s2",
             self.joint_acceleration_rad_s2,
             0.001,
             self.max_joint_acceleration_rad_s2,
         )
         # ur_rtde's own argument ranges bound the caps.
-        _check("max_linear_speed_m_s", self.max_linear_speed_m_s, 0.001, 3.0)
-        _check("max_linear_acceleration_m_s2", self.max_linear_acceleration_m_s2, 0.001, 150.0)
-        _check("max_joint_speed_rad_s", self.max_joint_speed_rad_s, 0.001, 3.14)
-        _check("max_joint_acceleration_rad_s2", self.max_joint_acceleration_rad_s2, 0.001, 40.0)
-        _check("stop_linear_deceleration_m_s2", self.stop_linear_deceleration_m_s2, 0.1, 20.0)
-        _check("watchdog_hz", self.watchdog_hz, 0.0, 500.0)
-        _check("poll_interval_s", self.poll_interval_s, 0.0002, 0.1)
-        _check("motion_timeout_s", self.motion_timeout_s, 0.1, 3600.0)
-        _check("recovery_timeout_s", self.recovery_timeout_s, 0.1, 600.0)
-        _check("unlock_retry_s", self.unlock_retry_s, 0.01, 10.0)
-        _check("program_start_timeout_s", self.program_start_timeout_s, 0.1, 60.0)
+        _TABLE.check_range("max_linear_speed_m_s", self.max_linear_speed_m_s, 0.001, 3.0)
+        _TABLE.check_range(
+            "max_linear_acceleration_m_s2", self.max_linear_acceleration_m_s2, 0.001, 150.0
+        )
+        _TABLE.check_range("max_joint_speed_rad_s", self.max_joint_speed_rad_s, 0.001, 3.14)
+        _TABLE.check_range(
+            "max_joint_acceleration_rad_s2", self.max_joint_acceleration_rad_s2, 0.001, 40.0
+        )
+        _TABLE.check_range(
+            "stop_linear_deceleration_m_s2", self.stop_linear_deceleration_m_s2, 0.1, 20.0
+        )
+        _TABLE.check_range("watchdog_hz", self.watchdog_hz, 0.0, 500.0)
+        _TABLE.check_range("poll_interval_s", self.poll_interval_s, 0.0002, 0.1)
+        _TABLE.check_range("motion_timeout_s", self.motion_timeout_s, 0.1, 3600.0)
+        _TABLE.check_range("recovery_timeout_s", self.recovery_timeout_s, 0.1, 600.0)
+        _TABLE.check_range("unlock_retry_s", self.unlock_retry_s, 0.01, 10.0)
+        _TABLE.check_range("program_start_timeout_s", self.program_start_timeout_s, 0.1, 60.0)
 
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> UrConfig:
         """Build from the ``[ur]`` TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown ur config keys {unknown}; known: {sorted(known)}")
+        _TABLE.refuse_unknown(table, (f.name for f in fields(cls)))
         if "host" not in table:
             raise ConfigError("ur.host is required: the robot controller's address")
         return cls(**dict(table))

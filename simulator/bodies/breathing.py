@@ -32,6 +32,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from formats.config import ConfigTable
 from formats.geometry import check_transform, invert, transform_points
 from simulator.bodies.errors import BodyError
 
@@ -127,13 +128,7 @@ class BreathingParams:
     @classmethod
     def from_dict(cls, data: dict[str, float | int]) -> BreathingParams:
         """Inverse of :meth:`as_dict` (unknown keys are an error)."""
-        known = set(cls.__dataclass_fields__)
-        unknown = set(data) - known
-        if unknown:
-            raise BodyError(
-                f"unknown breathing parameters {sorted(unknown)}; known: {sorted(known)}"
-            )
-        return cls(**data)  # type: ignore[arg-type]
+        return ConfigTable("breathing", error=BodyError).build(cls, data)
 
 
 def _smootherstep(t: FloatArray) -> FloatArray:

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"sim daq.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("daq", document="sim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -35,10 +34,10 @@ class DaqSimConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or not self.host:
             raise ConfigError(f"sim daq.host = {self.host!r} must be an address to bind")
-        _check("port", self.port, 0, 65535)
-        _check("range_v", self.range_v, 0.1, 100.0)
-        _check("bits", self.bits, 1, 24)
-        _check("noise_v", self.noise_v, 0.0, 10.0)
+        _TABLE.check_range("port", self.port, 0, 65535)
+        _TABLE.check_range("range_v", self.range_v, 0.1, 100.0)
+        _TABLE.check_range("bits", self.bits, 1, 24)
+        _TABLE.check_range("noise_v", self.noise_v, 0.0, 10.0)
 
     @property
     def lsb_v(self) -> float:
@@ -48,8 +47,4 @@ class DaqSimConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> DaqSimConfig:
         """Build from a TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown sim daq keys {unknown}; known: {sorted(known)}")
-        return cls(**dict(table))
+        return _TABLE.build(cls, table)

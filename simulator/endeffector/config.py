@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"sim endeffector.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("endeffector", document="sim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,12 +40,14 @@ class EndEffectorConfig:
     """Mass hanging on the F/T sensor (servo, springs, stethoscope, camera bracket excluded)."""
 
     def __post_init__(self) -> None:
-        _check("spring_rate_n_per_mm", self.spring_rate_n_per_mm, 1e-3, 1e3)
-        _check("max_compression_mm", self.max_compression_mm, 0.1, 200.0)
-        _check("tissue_stiffness_n_per_mm", self.tissue_stiffness_n_per_mm, 1e-3, 1e6)
-        _check("zero_compression_distance_mm", self.zero_compression_distance_mm, 60.0, 140.0)
-        _check("servo_reference_mm", self.servo_reference_mm, 0.0, 200.0)
-        _check("payload_mass_kg", self.payload_mass_kg, 0.0, 20.0)
+        _TABLE.check_range("spring_rate_n_per_mm", self.spring_rate_n_per_mm, 1e-3, 1e3)
+        _TABLE.check_range("max_compression_mm", self.max_compression_mm, 0.1, 200.0)
+        _TABLE.check_range("tissue_stiffness_n_per_mm", self.tissue_stiffness_n_per_mm, 1e-3, 1e6)
+        _TABLE.check_range(
+            "zero_compression_distance_mm", self.zero_compression_distance_mm, 60.0, 140.0
+        )
+        _TABLE.check_range("servo_reference_mm", self.servo_reference_mm, 0.0, 200.0)
+        _TABLE.check_range("payload_mass_kg", self.payload_mass_kg, 0.0, 20.0)
         if len(self.contact_offset_m) != 3:
             raise ConfigError(
                 f"sim endeffector.contact_offset_m = {self.contact_offset_m!r}: 3 values"
@@ -55,10 +56,7 @@ class EndEffectorConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> EndEffectorConfig:
         """Build from a TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown sim endeffector keys {unknown}; known: {sorted(known)}")
+        _TABLE.refuse_unknown(table, (f.name for f in fields(cls)))
         values = dict(table)
         if "contact_offset_m" in values:
             values["contact_offset_m"] = tuple(values["contact_offset_m"])

@@ -20,11 +20,13 @@ Every parameter is documented with its reasoning in ``docs/virtual-l515.md``. In
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
+from formats.config import ConfigTable
 from rig.l515.modes import DEPTH_UNITS_M, MAX_RANGE_M, MIN_RANGE_M
 from simulator.l515.errors import VirtualCameraError
 from simulator.l515.frames import DepthNoiseMaps
@@ -33,9 +35,7 @@ _MIN_SIGNAL = 0.02
 """Lower clip of ``rho cos(theta)`` in the noise formula (the pixel drops out long before)."""
 
 
-def _in_range(name: str, value: float, low: float, high: float) -> None:
-    if not (low <= value <= high):
-        raise VirtualCameraError(f"{name} = {value!r} must lie in [{low}, {high}]")
+_NOISE: Final = ConfigTable("", document="depth noise", error=VirtualCameraError)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -69,19 +69,19 @@ class DepthNoise:
     """Multiplies the Gaussian noise (0 turns it off; 1 is the model above)."""
 
     def __post_init__(self) -> None:
-        _in_range("sigma_floor_m", self.sigma_floor_m, 0.0, 0.1)
-        _in_range("sigma_slope", self.sigma_slope, 0.0, 0.1)
-        _in_range("reference_reflectivity", self.reference_reflectivity, 0.01, 1.0)
-        _in_range("min_range_m", self.min_range_m, 0.0, 10.0)
-        _in_range("max_range_m", self.max_range_m, self.min_range_m, 16.0)
-        _in_range("max_range_reflectivity", self.max_range_reflectivity, 0.01, 1.0)
-        _in_range("grazing_start_deg", self.grazing_start_deg, 0.0, 90.0)
-        _in_range("grazing_full_deg", self.grazing_full_deg, self.grazing_start_deg, 90.0)
-        _in_range("dark_full", self.dark_full, 0.0, 1.0)
-        _in_range("dark_none", self.dark_none, self.dark_full, 1.0)
-        _in_range("flying_jump_m", self.flying_jump_m, 1e-4, 10.0)
-        _in_range("flying_probability", self.flying_probability, 0.0, 1.0)
-        _in_range("noise_scale", self.noise_scale, 0.0, 100.0)
+        _NOISE.check_range("sigma_floor_m", self.sigma_floor_m, 0.0, 0.1)
+        _NOISE.check_range("sigma_slope", self.sigma_slope, 0.0, 0.1)
+        _NOISE.check_range("reference_reflectivity", self.reference_reflectivity, 0.01, 1.0)
+        _NOISE.check_range("min_range_m", self.min_range_m, 0.0, 10.0)
+        _NOISE.check_range("max_range_m", self.max_range_m, self.min_range_m, 16.0)
+        _NOISE.check_range("max_range_reflectivity", self.max_range_reflectivity, 0.01, 1.0)
+        _NOISE.check_range("grazing_start_deg", self.grazing_start_deg, 0.0, 90.0)
+        _NOISE.check_range("grazing_full_deg", self.grazing_full_deg, self.grazing_start_deg, 90.0)
+        _NOISE.check_range("dark_full", self.dark_full, 0.0, 1.0)
+        _NOISE.check_range("dark_none", self.dark_none, self.dark_full, 1.0)
+        _NOISE.check_range("flying_jump_m", self.flying_jump_m, 1e-4, 10.0)
+        _NOISE.check_range("flying_probability", self.flying_probability, 0.0, 1.0)
+        _NOISE.check_range("noise_scale", self.noise_scale, 0.0, 100.0)
 
     @classmethod
     def ideal(cls) -> DepthNoise:
@@ -137,8 +137,8 @@ class ColorNoise:
     """Gaussian blur of the clean render (optics and JPEG-like softness); 0 turns it off."""
 
     def __post_init__(self) -> None:
-        _in_range("sigma_dn", self.sigma_dn, 0.0, 64.0)
-        _in_range("blur_sigma_px", self.blur_sigma_px, 0.0, 10.0)
+        _NOISE.check_range("sigma_dn", self.sigma_dn, 0.0, 64.0)
+        _NOISE.check_range("blur_sigma_px", self.blur_sigma_px, 0.0, 10.0)
 
 
 def _smoothstep(x: npt.NDArray[np.float64], edge0: float, edge1: float) -> npt.NDArray[np.float64]:

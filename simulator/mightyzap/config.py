@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 from rig.mightyzap.protocol import BAUD_RATE, MAX_ID, POSITION_STEPS
 
@@ -12,9 +13,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"sim servo.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("servo", document="sim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -59,21 +58,23 @@ class MightyZapSimConfig:
     """Garble a packet when the host's port is not set to ``baud_rate``, as a real UART would."""
 
     def __post_init__(self) -> None:
-        _check("servo_id", self.servo_id, 0, MAX_ID)
-        _check("baud_rate", self.baud_rate, 1200, 1_000_000)
-        _check("stroke_mm", self.stroke_mm, 1.0, 200.0)
-        _check("position_steps", self.position_steps, 16, 65536)
-        _check("no_load_speed_mm_s", self.no_load_speed_mm_s, 0.1, 1000.0)
-        _check("rated_load_n", self.rated_load_n, 0.1, 1000.0)
-        _check("stall_force_n", self.stall_force_n, self.rated_load_n, 10_000.0)
-        _check("overload_duty", self.overload_duty, 0.0, 1.0)
-        _check("overload_time_s", self.overload_time_s, 0.0, 3600.0)
-        _check("overload_recovery_per_s", self.overload_recovery_per_s, 0.0, 100.0)
-        _check("backdrive_friction_n", self.backdrive_friction_n, 0.0, 1000.0)
-        _check("backdrive_mm_s_per_n", self.backdrive_mm_s_per_n, 0.0, 1000.0)
-        _check("boot_time_s", self.boot_time_s, 0.0, 10.0)
-        _check("initial_position_raw", self.initial_position_raw, 0, self.position_steps - 1)
-        _check("voltage_v", self.voltage_v, 0.0, 30.0)
+        _TABLE.check_range("servo_id", self.servo_id, 0, MAX_ID)
+        _TABLE.check_range("baud_rate", self.baud_rate, 1200, 1_000_000)
+        _TABLE.check_range("stroke_mm", self.stroke_mm, 1.0, 200.0)
+        _TABLE.check_range("position_steps", self.position_steps, 16, 65536)
+        _TABLE.check_range("no_load_speed_mm_s", self.no_load_speed_mm_s, 0.1, 1000.0)
+        _TABLE.check_range("rated_load_n", self.rated_load_n, 0.1, 1000.0)
+        _TABLE.check_range("stall_force_n", self.stall_force_n, self.rated_load_n, 10_000.0)
+        _TABLE.check_range("overload_duty", self.overload_duty, 0.0, 1.0)
+        _TABLE.check_range("overload_time_s", self.overload_time_s, 0.0, 3600.0)
+        _TABLE.check_range("overload_recovery_per_s", self.overload_recovery_per_s, 0.0, 100.0)
+        _TABLE.check_range("backdrive_friction_n", self.backdrive_friction_n, 0.0, 1000.0)
+        _TABLE.check_range("backdrive_mm_s_per_n", self.backdrive_mm_s_per_n, 0.0, 1000.0)
+        _TABLE.check_range("boot_time_s", self.boot_time_s, 0.0, 10.0)
+        _TABLE.check_range(
+            "initial_position_raw", self.initial_position_raw, 0, self.position_steps - 1
+        )
+        _TABLE.check_range("voltage_v", self.voltage_v, 0.0, 30.0)
         low, high = self.voltage_range_v
         if not 0.0 <= low < high:
             raise ConfigError(
@@ -88,10 +89,7 @@ class MightyZapSimConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> MightyZapSimConfig:
         """Build from a TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown sim servo keys {unknown}; known: {sorted(known)}")
+        _TABLE.refuse_unknown(table, (f.name for f in fields(cls)))
         values = dict(table)
         if "voltage_range_v" in values:
             values["voltage_range_v"] = tuple(values["voltage_range_v"])

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 from rig.netft.calibration import FORCE_UNITS_TO_N, TORQUE_UNITS_TO_NM
 from rig.netft.protocol import RDT_PORT
@@ -13,9 +14,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"sim netft.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("netft", document="sim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,18 +70,18 @@ class NetFTSimConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or not self.host:
             raise ConfigError(f"sim netft.host = {self.host!r} must be an address to bind")
-        _check("rdt_port", self.rdt_port, 0, 65535)
-        _check("http_port", self.http_port, 0, 65535)
-        _check("internal_rate_hz", self.internal_rate_hz, 100.0, 20_000.0)
-        _check("rate_hz", self.rate_hz, 1.0, self.internal_rate_hz)
-        _check("buffer_size", self.buffer_size, 1, 40)
-        _check("catch_up_s", self.catch_up_s, 0.0, 1.0)
-        _check("max_burst_s", self.max_burst_s, 0.0, 1.0)
+        _TABLE.check_range("rdt_port", self.rdt_port, 0, 65535)
+        _TABLE.check_range("http_port", self.http_port, 0, 65535)
+        _TABLE.check_range("internal_rate_hz", self.internal_rate_hz, 100.0, 20_000.0)
+        _TABLE.check_range("rate_hz", self.rate_hz, 1.0, self.internal_rate_hz)
+        _TABLE.check_range("buffer_size", self.buffer_size, 1, 40)
+        _TABLE.check_range("catch_up_s", self.catch_up_s, 0.0, 1.0)
+        _TABLE.check_range("max_burst_s", self.max_burst_s, 0.0, 1.0)
         for name in ("force_noise_n", "torque_noise_nm", "drift_force_n", "drift_torque_nm"):
-            _check(name, getattr(self, name), 0.0, 1e3)
-        _check("drift_time_constant_s", self.drift_time_constant_s, 0.1, 1e6)
-        _check("counts_per_force", self.counts_per_force, 1e-6, 1e9)
-        _check("counts_per_torque", self.counts_per_torque, 1e-6, 1e9)
+            _TABLE.check_range(name, getattr(self, name), 0.0, 1e3)
+        _TABLE.check_range("drift_time_constant_s", self.drift_time_constant_s, 0.1, 1e6)
+        _TABLE.check_range("counts_per_force", self.counts_per_force, 1e-6, 1e9)
+        _TABLE.check_range("counts_per_torque", self.counts_per_torque, 1e-6, 1e9)
         if self.force_unit.lower() not in FORCE_UNITS_TO_N:
             raise ConfigError(f"sim netft.force_unit {self.force_unit!r} unknown")
         if self.torque_unit.lower() not in TORQUE_UNITS_TO_NM:
@@ -93,10 +92,7 @@ class NetFTSimConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> NetFTSimConfig:
         """Build from a TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown sim netft keys {unknown}; known: {sorted(known)}")
+        _TABLE.refuse_unknown(table, (f.name for f in fields(cls)))
         values = dict(table)
         if "ranges" in values:
             values["ranges"] = tuple(values["ranges"])

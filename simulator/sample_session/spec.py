@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Final
 
+from formats.config import ConfigTable
 from rig.scan_poses import PAPER_HEIGHTS_M, PAPER_OFFSETS_X_M
 from simulator.errors import SimulationError
 
@@ -34,9 +35,7 @@ class Routine(StrEnum):
     """Hand-eye calibration: a ChArUco board beside the patient seen from 10-20 poses."""
 
 
-def _check(name: str, value: float, low: float, high: float) -> None:
-    if isinstance(value, bool) or not low <= value <= high:
-        raise SimulationError(f"session {name} = {value!r} must lie in [{low}, {high}]")
+_SESSION: Final = ConfigTable("", document="session", error=SimulationError)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -118,24 +117,26 @@ class SessionSpec:
             raise SimulationError(
                 f"routine {self.routine!r} must be one of {[r.value for r in Routine]}"
             ) from None
-        _check("height_m", self.height_m, min(PAPER_HEIGHTS_M) - 0.05, 0.6)
+        _SESSION.check_range("height_m", self.height_m, min(PAPER_HEIGHTS_M) - 0.05, 0.6)
         if not self.offsets_x_m or any(abs(x) > 0.3 for x in self.offsets_x_m):
             raise SimulationError(
                 f"session offsets_x_m = {self.offsets_x_m!r} must be 1 or more positions "
                 "within +-0.3 m of the chest"
             )
-        _check("hand_eye_poses", self.hand_eye_poses, 10, 20)
-        _check("frames_per_pose", self.frames_per_pose, 1, 300)
-        _check("render_period_s", self.render_period_s, 0.05, 5.0)
-        _check("settle_s", self.settle_s, 0.0, 10.0)
-        _check("start_dwell_s", self.start_dwell_s, 0.0, 60.0)
-        _check("end_dwell_s", self.end_dwell_s, 0.0, 60.0)
+        _SESSION.check_range("hand_eye_poses", self.hand_eye_poses, 10, 20)
+        _SESSION.check_range("frames_per_pose", self.frames_per_pose, 1, 300)
+        _SESSION.check_range("render_period_s", self.render_period_s, 0.05, 5.0)
+        _SESSION.check_range("settle_s", self.settle_s, 0.0, 10.0)
+        _SESSION.check_range("start_dwell_s", self.start_dwell_s, 0.0, 60.0)
+        _SESSION.check_range("end_dwell_s", self.end_dwell_s, 0.0, 60.0)
         if self.joint_speed_rad_s is not None:
-            _check("joint_speed_rad_s", self.joint_speed_rad_s, 0.01, 3.14)
+            _SESSION.check_range("joint_speed_rad_s", self.joint_speed_rad_s, 0.01, 3.14)
         if self.joint_acceleration_rad_s2 is not None:
-            _check("joint_acceleration_rad_s2", self.joint_acceleration_rad_s2, 0.01, 40.0)
-        _check("joint_noise_rad", self.joint_noise_rad, 0.0, 1e-3)
-        _check("jpeg_quality", self.jpeg_quality, 1, 100)
+            _SESSION.check_range(
+                "joint_acceleration_rad_s2", self.joint_acceleration_rad_s2, 0.01, 40.0
+            )
+        _SESSION.check_range("joint_noise_rad", self.joint_noise_rad, 0.0, 1e-3)
+        _SESSION.check_range("jpeg_quality", self.jpeg_quality, 1, 100)
         if self.compression not in ("lz4", "zstd", "none"):
             raise SimulationError(
                 f"session compression {self.compression!r} must be lz4, zstd or none"
@@ -145,9 +146,9 @@ class SessionSpec:
                 f"session settle_s = {self.settle_s} s must be at least twice render_period_s "
                 f"({self.render_period_s} s): the camera needs a render of the pose at rest"
             )
-        _check("seed", self.seed, 0, 2**32 - 1)
+        _SESSION.check_range("seed", self.seed, 0, 2**32 - 1)
         # builtin_interfaces/Time holds int32 seconds: the whole session must end before 2038.
-        _check("start_ns", self.start_ns, 0, 2_000_000_000 * 10**9)
+        _SESSION.check_range("start_ns", self.start_ns, 0, 2_000_000_000 * 10**9)
         for name in ("subject_id", "session_id"):
             value = getattr(self, name)
             if value is not None and not _ID.match(value):

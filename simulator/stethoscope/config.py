@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"sim stethoscope.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("stethoscope", document="sim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,28 +47,25 @@ class StethoscopeSimConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or not self.host:
             raise ConfigError(f"sim stethoscope.host = {self.host!r} must be an address to bind")
-        _check("port", self.port, 0, 65535)
-        _check("sample_rate_hz", self.sample_rate_hz, 8000, 192_000)
-        _check("chunk_frames", self.chunk_frames, 16, 65536)
-        _check("heart_rate_bpm", self.heart_rate_bpm, 30.0, 220.0)
-        _check("best_snr_db", self.best_snr_db, -20.0, 80.0)
-        _check("site_sigma_m", self.site_sigma_m, 1e-4, 1.0)
+        _TABLE.check_range("port", self.port, 0, 65535)
+        _TABLE.check_range("sample_rate_hz", self.sample_rate_hz, 8000, 192_000)
+        _TABLE.check_range("chunk_frames", self.chunk_frames, 16, 65536)
+        _TABLE.check_range("heart_rate_bpm", self.heart_rate_bpm, 30.0, 220.0)
+        _TABLE.check_range("best_snr_db", self.best_snr_db, -20.0, 80.0)
+        _TABLE.check_range("site_sigma_m", self.site_sigma_m, 1e-4, 1.0)
         low, high = self.good_force_n
         if not 0.0 < low < high:
             raise ConfigError(
                 f"sim stethoscope.good_force_n = {self.good_force_n}: need 0 < low < high"
             )
-        _check("overforce_scale_n", self.overforce_scale_n, 0.01, 1000.0)
-        _check("noise_rms", self.noise_rms, 1.0, 10_000.0)
-        _check("catch_up_chunks", self.catch_up_chunks, 0, 1000)
+        _TABLE.check_range("overforce_scale_n", self.overforce_scale_n, 0.01, 1000.0)
+        _TABLE.check_range("noise_rms", self.noise_rms, 1.0, 10_000.0)
+        _TABLE.check_range("catch_up_chunks", self.catch_up_chunks, 0, 1000)
 
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> StethoscopeSimConfig:
         """Build from a TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown sim stethoscope keys {unknown}; known: {sorted(known)}")
+        _TABLE.refuse_unknown(table, (f.name for f in fields(cls)))
         values = dict(table)
         if "good_force_n" in values:
             values["good_force_n"] = tuple(values["good_force_n"])

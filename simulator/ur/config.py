@@ -9,8 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
+from formats.config import ConfigTable
 from rig.errors import ConfigError
 from rig.ur.rtde_codec import RTDE_PORT
 
@@ -21,9 +22,7 @@ DASHBOARD_PORT = 29999
 SCRIPT_PORT = 30003
 
 
-def _check(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-        raise ConfigError(f"sim ur.{name} = {value!r} must be a number in [{low}, {high}]")
+_TABLE: Final = ConfigTable("ur", document="sim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -76,8 +75,8 @@ class UrSimConfig:
         if not isinstance(self.host, str) or not self.host.strip():
             raise ConfigError(f"sim ur.host = {self.host!r} must be an IP address to bind")
         for name in ("rtde_port", "dashboard_port", "script_port"):
-            _check(name, getattr(self, name), 0, 65535)
-        _check("tick_hz", self.tick_hz, 10.0, 2000.0)
+            _TABLE.check_range(name, getattr(self, name), 0, 65535)
+        _TABLE.check_range("tick_hz", self.tick_hz, 10.0, 2000.0)
         if len(self.version) != 4 or not all(isinstance(v, int) and v >= 0 for v in self.version):
             raise ConfigError(f"sim ur.version = {self.version!r} must be 4 non-negative ints")
         if not self.serial_number.isdigit():
@@ -88,17 +87,17 @@ class UrSimConfig:
             raise ConfigError(
                 f"sim ur.initial_q = {self.initial_q!r} must be 6 angles within +-2 pi rad"
             )
-        _check("max_joint_speed_rad_s", self.max_joint_speed_rad_s, 0.01, 10.0)
-        _check("unlock_refusal_s", self.unlock_refusal_s, 0.0, 60.0)
-        _check("protective_stop_force_n", self.protective_stop_force_n, 1.0, 10_000.0)
-        _check(
+        _TABLE.check_range("max_joint_speed_rad_s", self.max_joint_speed_rad_s, 0.01, 10.0)
+        _TABLE.check_range("unlock_refusal_s", self.unlock_refusal_s, 0.0, 60.0)
+        _TABLE.check_range("protective_stop_force_n", self.protective_stop_force_n, 1.0, 10_000.0)
+        _TABLE.check_range(
             "protective_stop_deceleration_rad_s2",
             self.protective_stop_deceleration_rad_s2,
             0.1,
             1000.0,
         )
-        _check("program_start_delay_s", self.program_start_delay_s, 0.0, 5.0)
-        _check("realtime_priority", self.realtime_priority, 0, 99)
+        _TABLE.check_range("program_start_delay_s", self.program_start_delay_s, 0.0, 5.0)
+        _TABLE.check_range("realtime_priority", self.realtime_priority, 0, 99)
 
     @property
     def polyscope_version(self) -> str:
@@ -109,10 +108,7 @@ class UrSimConfig:
     @classmethod
     def from_toml(cls, table: Mapping[str, Any]) -> UrSimConfig:
         """Build from the ``[ur]`` TOML table; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown sim ur config keys {unknown}; known: {sorted(known)}")
+        _TABLE.refuse_unknown(table, (f.name for f in fields(cls)))
         values = dict(table)
         if "version" in values:
             values["version"] = tuple(values["version"])

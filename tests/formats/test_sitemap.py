@@ -114,7 +114,7 @@ def _site(**changes: str | None) -> str:
     ("site", "message"),
     [
         (_site(up_mm=None), r"site 1 \('apex'\): missing key\(s\) \['up_mm'\]"),
-        (_site(acros_mm="3.0"), r"unknown key\(s\) \['acros_mm'\]"),
+        (_site(acros_mm="3.0"), r"unknown key\(s\) \['acros_mm'\]; allowed: \[.*'across_mm'"),
         (_site(up_mm='"39"'), r"up_mm must be a number of millimetres, got '39'"),
         (_site(across_mm="true"), r"across_mm must be a number"),
         (_site(up_mm="4000.0"), r"up_mm = 4000.0 is outside -400..400 mm"),
@@ -152,7 +152,9 @@ def test_bad_files_are_reported(tmp_path: Path) -> None:
     with pytest.raises(sm.SiteMapError, match=r"'apex' appears more than once"):
         sm.load_site_map(p)
     p.write_text("format_version = 1\nsites = []\n", encoding="utf-8")
-    with pytest.raises(sm.SiteMapError, match=r"unknown top-level key\(s\) \['sites'\]"):
+    with pytest.raises(
+        sm.SiteMapError, match=r"has unknown key\(s\) \['sites'\]; allowed: \[.*'site'"
+    ):
         sm.load_site_map(p)
     with pytest.raises(sm.SiteMapError, match=r"does not exist.*built-in maps \['default'"):
         sm.load_site_map(tmp_path / "missing.toml")

@@ -102,8 +102,10 @@ def test_transforms_may_be_pose_vectors_or_matrices() -> None:
     ("doc", "message"),
     [
         ({}, r"needs a \[ur\] table"),
-        ({"ur": {"host": "h"}, "robot": {}}, "unknown rig config keys"),
-        ({"ur": {"host": "h", "speed": 1}}, "unknown ur config keys"),
+        ({"ur": {"host": "h"}, "robot": {}}, (r"the rig config has unknown key\(s\) \['robot'\]; "
+                                              r"allowed: \[.*'ur'")),
+        ({"ur": {"host": "h", "speed": 1}}, (r"\[ur\] has unknown key\(s\) \['speed'\]; "
+                                             r"allowed: \[.*'linear_speed_m_s'")),
         ({"ur": {"host": "h"}, "camera": {"fps": 7}}, "camera.fps"),
         ({"ur": {"host": "h"}, "calibration": {"T_tool0_camera": [0, 0, 0, 0, 0, 0]}},
          "T_tool0_stethoscope"),
@@ -123,7 +125,8 @@ def test_transforms_may_be_pose_vectors_or_matrices() -> None:
          "below workspace_max_m"),
         ({"ur": {"host": "h"}, "safety": {"near_body_speed_m_s": 0.5}}, "near_body_speed_m_s"),
         ({"ur": {"host": "h"}, "safety": {"max_linear_speed_m_s": 0.3}}, "driver's cap"),
-        ({"ur": {"host": "h"}, "safety": {"ceiling": 1}}, "unknown safety keys"),
+        ({"ur": {"host": "h"}, "safety": {"ceiling": 1}}, (r"\[safety\] has unknown key\(s\) "
+                                                      r"\['ceiling'\]; allowed: \[.*'force_ceil")),
         ({"ur": "h"}, r"\[ur\] must be a table"),
     ],
 )  # fmt: skip

@@ -192,7 +192,10 @@ def test_malformed_documents_name_what_is_wrong(truth: GroundTruth) -> None:
             {**good, "T_base_body": [[1, 0], [0, 1]]},
             r"T_base_body must be finite numbers of shape \(4, 4\)",
         ),
-        ({**good, "breathing": {"rate": 3}}, r"breathing: unknown breathing parameters"),
+        (
+            {**good, "breathing": {"rate": 3}},
+            r"breathing: \[breathing\] has unknown key\(s\) \['rate'\]",
+        ),
     ]
     sites = json.loads(json.dumps(good["sites"]))
     del sites[1]["normal"]

@@ -67,7 +67,10 @@ def test_calibration_accepts_pose_vectors_and_matrices() -> None:
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
-        ({"camera": {"port": 1}, "bogus": 1}, "unknown sim.toml keys"),
+        (
+            {"camera": {"port": 1}, "bogus": 1},
+            r"the sim config has unknown key\(s\) \['bogus'\]; allowed: \[.*'camera'.*'tick_hz'",
+        ),
         ({"netft": {"host": "127.0.0.3"}}, "host is not configurable"),
         ({"host": "10.0.0.1"}, "loopback"),
         ({"camera": {"depth_resolution": [800, 600]}}, "not an L515 depth mode"),
@@ -81,7 +84,10 @@ def test_calibration_accepts_pose_vectors_and_matrices() -> None:
             },
             "orthonormal",
         ),
-        ({"ur": {"tick": 3}}, "unknown sim ur config keys"),
+        (
+            {"ur": {"tick": 3}},
+            r"sim \[ur\] has unknown key\(s\) \['tick'\]; allowed: \[.*'tick_hz'",
+        ),
         ({"tick_hz": 5.0}, "tick_hz"),
     ],
 )

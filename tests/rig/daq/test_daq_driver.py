@@ -51,7 +51,9 @@ def test_config_from_toml_and_validation() -> None:
     assert cfg.acquisition_s == pytest.approx(8 / 100_000)
     with pytest.raises(ConfigError, match="backend"):
         DaqConfig(backend="nidaq")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="unknown daq config keys"):
+    with pytest.raises(
+        ConfigError, match=r"\[daq\] has unknown key\(s\) \['rate'\]; allowed: \[.*'sample_rate_hz'"
+    ):
         DaqConfig.from_toml({"rate": 1})
     with pytest.raises(ConfigError, match="zero_compression"):
         DaqConfig(zero_compression_distance_mm=10.0)

@@ -59,7 +59,9 @@ def test_from_toml_converts_lists_and_refuses_unknown_keys() -> None:
     )
     cfg = L515Config.from_toml(table)
     assert cfg.depth_resolution == (640, 480)
-    with pytest.raises(ConfigError, match="unknown camera config keys \\['exposure'\\]"):
+    with pytest.raises(
+        ConfigError, match=r"\[camera\] has unknown key\(s\) \['exposure'\]; allowed: \[.*'fps'"
+    ):
         L515Config.from_toml({"exposure": 5})
 
 

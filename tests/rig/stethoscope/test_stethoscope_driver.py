@@ -160,7 +160,10 @@ def test_config_from_toml() -> None:
     assert (cfg.backend, cfg.port, cfg.sample_rate_hz) == ("sim", 5100, 44100)
     with pytest.raises(ConfigError, match="backend"):
         StethoscopeConfig(backend="alsa")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="unknown stethoscope"):
+    with pytest.raises(
+        ConfigError,
+        match=r"\[stethoscope\] has unknown key\(s\) \['rate'\]; allowed: \[.*'sample_rate_hz'",
+    ):
         StethoscopeConfig.from_toml({"rate": 8000})
 
 

@@ -31,5 +31,8 @@ def test_from_toml_requires_the_host_and_refuses_unknown_keys() -> None:
     assert UrConfig.from_toml({"host": "10.0.0.2", "watchdog_hz": 10.0}).watchdog_hz == 10.0
     with pytest.raises(ConfigError, match=r"ur\.host is required"):
         UrConfig.from_toml({})
-    with pytest.raises(ConfigError, match=r"unknown ur config keys \['speed'\]"):
+    with pytest.raises(
+        ConfigError,
+        match=r"\[ur\] has unknown key\(s\) \['speed'\]; allowed: \[.*'linear_speed_m_s'",
+    ):
         UrConfig.from_toml({"host": "10.0.0.2", "speed": 1.0})

@@ -132,5 +132,7 @@ def test_bad_breathing_parameters_are_refused() -> None:
     with pytest.raises(BodyError, match=r"leave no time to breathe out"):
         BreathingParams(inspiration_fraction=0.6, pause_fraction=0.3)
     BreathingParams(inspiration_fraction=0.6, pause_fraction=0.25)  # 15 % left to breathe out
-    with pytest.raises(BodyError, match=r"unknown breathing parameters \['rate'\]"):
+    with pytest.raises(
+        BodyError, match=r"\[breathing\] has unknown key\(s\) \['rate'\]; allowed: \[.*'rate_bpm'"
+    ):
         BreathingParams.from_dict({"rate": 12.0})

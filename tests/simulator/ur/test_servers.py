@@ -91,7 +91,9 @@ def test_config_validation_and_toml() -> None:
         UrSimConfig(serial_number="UR-123")
     with pytest.raises(ConfigError, match="unlock_refusal_s"):
         UrSimConfig(unlock_refusal_s=-1.0)
-    with pytest.raises(ConfigError, match="unknown sim ur config keys"):
+    with pytest.raises(
+        ConfigError, match=r"sim \[ur\] has unknown key\(s\) \['hots'\]; allowed: \[.*'host'"
+    ):
         UrSimConfig.from_toml({"hots": "127.0.0.2"})
     cfg = UrSimConfig.from_toml({"version": [5, 12, 1, 1], "script_dir": "/tmp/x"})
     assert cfg.polyscope_version.startswith("URSoftware 5.12.1.1 ")
