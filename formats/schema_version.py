@@ -1,8 +1,8 @@
 """The ``schema_version: [major, minor]`` check every auscult JSON document shares.
 
 A reader accepts any minor version of the majors it knows (minor versions only add keys) and
-refuses a newer major with the advice to upgrade: targets, ground truth, registration records
-and the virtual rig's ready file all follow this rule.
+refuses a newer major with the advice to upgrade. Every document of ``formats.documents``
+follows this rule through :meth:`formats.documents.DocumentSchema.check`.
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ def check_schema_version(
     where: str,
     error: type[AuscultError],
     advice: str = "upgrade auscult",
+    key: str = "schema_version",
 ) -> tuple[int, int]:
-    """``doc["schema_version"]`` as ``(major, minor)``.
+    """``doc[key]`` (``schema_version``; the approval's ``format_version``) as ``(major, minor)``.
 
     Raises
     ------
@@ -32,13 +33,13 @@ def check_schema_version(
         When it is not two integers, or its major is newer than ``supported``'s.
 
     """
-    version = doc.get("schema_version")
+    version = doc.get(key)
     if not (
         isinstance(version, list)
         and len(version) == 2
         and all(isinstance(v, int) and not isinstance(v, bool) for v in version)
     ):
-        raise error(f"{where}: schema_version must be [major, minor], got {version!r}")
+        raise error(f"{where}: {key} must be [major, minor], got {version!r}")
     major, minor = version
     if major > supported[0]:
         raise error(

@@ -4,7 +4,7 @@
 (which may import only ``rig`` and ``formats``) reads it to know where to put the stethoscope.
 It lives in ``formats`` so every side shares one definition and one validating loader. The
 format is specified in ``docs/targets-format.md``; in short, schema ``auscult-targets``
-:data:`SCHEMA_VERSION`:
+(:data:`formats.documents.TARGETS`):
 
 * positions in ``base``, metres; every site a surface point with its outward unit ``normal``,
   the unit ``approach`` direction (travel of the stethoscope into the body), the radius
@@ -32,12 +32,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from formats.schema_version import check_schema_version
+from formats.documents import TARGETS
 from formats.targets_model import (
     LANDMARK_NAMES,
     MAX_UNCERTAINTY_M,
-    SCHEMA,
-    SCHEMA_VERSION,
     TARGETS_FILE,
     UNIT_TOLERANCE,
     LandmarkSummary,
@@ -58,8 +56,6 @@ if TYPE_CHECKING:
 __all__ = [
     "LANDMARK_NAMES",
     "MAX_UNCERTAINTY_M",
-    "SCHEMA",
-    "SCHEMA_VERSION",
     "TARGETS_FILE",
     "LandmarkSummary",
     "ReviewCode",
@@ -93,8 +89,7 @@ def _reasons(rs: tuple[ReviewReason, ...]) -> list[dict[str, str]]:
 def targets_to_dict(doc: TargetsDocument) -> dict[str, object]:
     """The JSON document of ``doc`` (``docs/targets-format.md``)."""
     return {
-        "schema": SCHEMA,
-        "schema_version": list(SCHEMA_VERSION),
+        **TARGETS.header(),
         "frame": "base",
         "units": "m",
         "session_file": doc.session_file,
@@ -270,12 +265,7 @@ def _landmarks(raw: object, where: str) -> dict[str, LandmarkSummary]:
 
 
 def _check_header(doc: Mapping[str, Any], where: str) -> None:
-    schema = doc.get("schema")
-    if schema != SCHEMA:
-        raise TargetsError(f"{where} is not an {SCHEMA!r} document (schema = {schema!r})")
-    check_schema_version(
-        doc, supported=SCHEMA_VERSION, what="targets", where=where, error=TargetsError
-    )
+    TARGETS.check(doc, where=where, error=TargetsError)
     if doc.get("frame") != "base" or doc.get("units") != "m":
         raise TargetsError(
             f"{where}: positions must be in frame 'base' and units 'm', the file says "

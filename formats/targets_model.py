@@ -20,9 +20,6 @@ if TYPE_CHECKING:
 
     from formats.geometry import Vector
 
-SCHEMA: Final = "auscult-targets"
-SCHEMA_VERSION: Final = (1, 0)
-"""(major, minor). Readers refuse a newer major; a newer minor only adds optional keys."""
 TARGETS_FILE: Final = "targets.json"
 """Name of the document inside a session's ``processed/`` folder."""
 LANDMARK_NAMES: Final = ("nipple_left", "nipple_right", "navel")

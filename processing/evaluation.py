@@ -35,6 +35,7 @@ import numpy.typing as npt
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from formats.documents import EVALUATION
 from formats.geometry import Matrix, invert, rotation_angle, transform_points
 from processing.clouds import view_cloud
 
@@ -47,8 +48,6 @@ FloatArray = npt.NDArray[np.float64]
 Displacement = Callable[[FloatArray, float], FloatArray]
 """``d(points (N, 3), t_s) -> (N, 3)``: where rest points have moved to at time ``t_s``."""
 
-SCHEMA: Final = "auscult-evaluation"
-SCHEMA_VERSION: Final = (1, 0)
 EVALUATION_FILE: Final = "evaluation.json"
 PAPER_TARGETS: Final = ("aortic", "pulmonary", "tricuspid", "mitral")
 """The four surface targets: the paper's valve sites (Fig. 7), from the anatomical map."""
@@ -451,8 +450,7 @@ def evaluation_document(
 ) -> dict[str, Any]:
     """``evaluation.json``: the schema header plus one object per evaluated stage."""
     return {
-        "schema": SCHEMA,
-        "schema_version": list(SCHEMA_VERSION),
+        **EVALUATION.header(),
         "software_version": software_version,
         "session_sha256": session_sha256,
         **sections,

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
+from formats.documents import HAND_EYE
 from formats.geometry import invert, matrix_to_pose_vector, rotation_angle
 
 if TYPE_CHECKING:
@@ -15,8 +16,6 @@ if TYPE_CHECKING:
     from processing.calibration_views import CalibrationSession
     from processing.hand_eye import HandEyeResult
 
-SCHEMA: Final = "auscult-hand-eye"
-SCHEMA_VERSION: Final = (1, 0)
 HAND_EYE_FILE: Final = "hand_eye.json"
 
 
@@ -40,8 +39,7 @@ def hand_eye_document(
     """The JSON document of a calibration (schema ``auscult-hand-eye`` 1.0)."""
     d_mm, d_deg = difference(session.calibration.T_tool0_camera, result.T_tool0_camera)
     return {
-        "schema": SCHEMA,
-        "schema_version": list(SCHEMA_VERSION),
+        **HAND_EYE.header(),
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "software_version": software_version,
         "session": {

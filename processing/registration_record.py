@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
+from formats.documents import REGISTRATION
 from formats.errors import AuscultError
 from formats.geometry import Matrix, check_transform
-from formats.schema_version import check_schema_version
 from processing.errors import ProcessingError
 
 if TYPE_CHECKING:
@@ -26,8 +26,6 @@ if TYPE_CHECKING:
 
     from processing.registration import RegistrationResult
 
-SCHEMA: Final = "auscult-registration"
-SCHEMA_VERSION: Final = (1, 0)
 REGISTRATION_FILE: Final = "registration.json"
 SURFACE_FILE: Final = "surface.ply"
 MESH_FILE: Final = "surface_mesh.ply"
@@ -91,8 +89,7 @@ def registration_document(
     ]
     used = [e for e in result.edges if not e.pruned and math.isfinite(e.final_rmse_mm)]
     return {
-        "schema": SCHEMA,
-        "schema_version": list(SCHEMA_VERSION),
+        **REGISTRATION.header(),
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "software_version": software_version,
         "session": session,
@@ -167,11 +164,9 @@ def read_registration(path: Path) -> RegistrationRecord:
         ) from err
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ProcessingError(f"cannot read {p}: {err}; run the registration again") from err
-    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
-        raise ProcessingError(f"{p} is not an {SCHEMA} document")
-    check_schema_version(
-        doc, supported=SCHEMA_VERSION, what="registration", where=str(p), error=ProcessingError
-    )
+    if not isinstance(doc, dict):
+        raise ProcessingError(f"{p} does not hold a JSON object; run the registration again")
+    REGISTRATION.check(doc, where=str(p), error=ProcessingError)
     try:
         views = tuple(
             RegisteredView(

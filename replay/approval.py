@@ -42,6 +42,7 @@ import numpy as np
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
+from formats.documents import APPROVAL
 from replay.errors import ApprovalError, TargetsError
 from replay.keys import SigningKey, demo_key_id, key_id, raw_public_bytes
 from replay.sites import TargetSet, load_targets, sha256_file
@@ -49,8 +50,6 @@ from replay.sites import TargetSet, load_targets, sha256_file
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
-FORMAT: Final = "auscult-approval"
-FORMAT_VERSION: Final = (1, 0)
 APPROVAL_FILE: Final = "approval.json"
 SESSION_FILE: Final = "session.mcap"
 DEFAULT_TARGETS: Final = "processed/targets.json"
@@ -128,7 +127,7 @@ class Approval:
     max_site_force_n: float
     """The rig's limit in force when approving (recorded; verification uses the rig's own)."""
     software_version: str = ""
-    format_version: tuple[int, int] = FORMAT_VERSION
+    format_version: tuple[int, int] = APPROVAL.version
 
     def site(self, name: str) -> ApprovedSite:
         """The approved site called ``name``."""
@@ -140,8 +139,7 @@ class Approval:
     def to_document(self) -> dict[str, Any]:
         """The unsigned JSON document."""
         return {
-            "format": FORMAT,
-            "format_version": list(self.format_version),
+            **APPROVAL.header(self.format_version),
             "decision": str(self.decision),
             "clinician": self.clinician,
             "created_ns": self.created_ns,
@@ -201,16 +199,9 @@ def _triple(value: Any) -> tuple[float, float, float]:
 
 
 def _parse(doc: Any) -> Approval:
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ValueError(f"not an {FORMAT!r} document")
-    version = tuple(int(v) for v in doc["format_version"])
-    if len(version) != 2:
-        raise ValueError(f"format_version {version} must be [major, minor]")
-    if version[0] > FORMAT_VERSION[0]:
-        raise ApprovalError(
-            f"approval.json uses format {version[0]}.{version[1]}, newer than this auscult "
-            f"reads ({FORMAT_VERSION[0]}.x); upgrade auscult"
-        )
+    if not isinstance(doc, dict):
+        raise TypeError("the document is not a JSON object")
+    version = APPROVAL.check(doc, where="approval.json", error=ApprovalError)
     sites = []
     for raw in doc["sites"]:
         force = float(raw["force_n"])

@@ -30,17 +30,14 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
 import numpy as np
 
+from formats.documents import READY_FILE
 from formats.errors import AuscultError
 from formats.metadata import Calibration
-from formats.schema_version import check_schema_version
 from rig.errors import ConfigError
-
-SCHEMA: Final = "auscult-virtual-rig"
-SCHEMA_VERSION: Final = (1, 0)
 
 
 class ReadyFileError(ConfigError):
@@ -136,8 +133,7 @@ class ReadyFile:
         """The JSON document."""
         cal = self.calibration
         return {
-            "schema": SCHEMA,
-            "schema_version": list(SCHEMA_VERSION),
+            **READY_FILE.header(),
             "host": self.host,
             "pids": dict(self.pids),
             "started_wall_ns": self.started_wall_ns,
@@ -178,15 +174,8 @@ class ReadyFile:
         """Parse and validate a ready-file document."""
         r = _Reader(origin)
         d = r.obj(doc, "document")
-        if d.get("schema") != SCHEMA:
-            raise ReadyFileError(
-                f"{origin} is not a virtual-rig ready file (schema {d.get('schema')!r}, "
-                f"expected {SCHEMA!r})"
-            )
-        check_schema_version(
+        READY_FILE.check(
             d,
-            supported=SCHEMA_VERSION,
-            what="ready-file",
             where=origin,
             error=ReadyFileError,
             advice="upgrade auscult or the simulator to match",

@@ -22,16 +22,12 @@ from simulator.ground_truth.model import (
     compute_ground_truth,
 )
 from simulator.ground_truth.schema import (
-    SCHEMA_NAME,
-    SCHEMA_VERSION,
     ground_truth_from_dict,
     ground_truth_to_dict,
 )
 
 __all__ = [
     "GROUND_TRUTH_FILE",
-    "SCHEMA_NAME",
-    "SCHEMA_VERSION",
     "SURFACE_FILE",
     "GroundTruth",
     "GroundTruthError",

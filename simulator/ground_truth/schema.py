@@ -1,18 +1,17 @@
 """The ground-truth JSON document: conversion to and from :class:`GroundTruth`, with validation.
 
-The schema is documented in ``docs/ground-truth.md`` and versioned by :data:`SCHEMA_VERSION`:
-readers refuse a newer major version, and a newer minor version only adds optional keys.
+The schema is documented in ``docs/ground-truth.md`` and named and versioned by
+:data:`formats.documents.GROUND_TRUTH`: readers refuse a newer major version, and a newer
+minor version only adds optional keys.
 """
 
 from __future__ import annotations
 
-from typing import Final
-
 import numpy as np
 import numpy.typing as npt
 
+from formats.documents import GROUND_TRUTH
 from formats.geometry import Matrix, check_transform
-from formats.schema_version import check_schema_version
 from formats.sitemap import BodyFrame
 from formats.topics import Frames
 from simulator.bodies.body import LANDMARK_NAMES, Landmarks
@@ -22,8 +21,6 @@ from simulator.ground_truth.model import GroundTruth, GroundTruthError, SurfaceR
 
 FloatArray = npt.NDArray[np.float64]
 
-SCHEMA_NAME: Final = "auscult-ground-truth"
-SCHEMA_VERSION: Final = (1, 0)
 """(major, minor). Readers refuse a newer major; a newer minor only adds optional keys."""
 
 
@@ -39,8 +36,7 @@ def ground_truth_to_dict(gt: GroundTruth) -> dict[str, object]:
     """The JSON document of ``gt`` (``docs/ground-truth.md``)."""
     frame = gt.body_frame
     return {
-        "schema": SCHEMA_NAME,
-        "schema_version": list(SCHEMA_VERSION),
+        **GROUND_TRUTH.header(),
         "frame": Frames.BASE,
         "units": "m",
         "body": gt.body,
@@ -137,14 +133,7 @@ class _Reader:
 
 
 def _check_header(d: dict[str, object], origin: str) -> None:
-    if d.get("schema") != SCHEMA_NAME:
-        raise GroundTruthError(
-            f"{origin} is not an auscult ground-truth file (schema {d.get('schema')!r}, "
-            f"expected {SCHEMA_NAME!r})"
-        )
-    check_schema_version(
-        d, supported=SCHEMA_VERSION, what="ground-truth", where=origin, error=GroundTruthError
-    )
+    GROUND_TRUTH.check(d, where=origin, error=GroundTruthError)
     if d.get("frame") != Frames.BASE:
         raise GroundTruthError(f"{origin}: frame must be {Frames.BASE!r}, got {d.get('frame')!r}")
 

@@ -141,7 +141,7 @@ def _mutated(mutate: Any) -> dict[str, Any]:
 @pytest.mark.parametrize(
     ("mutate", "message"),
     [
-        (lambda d: d.update(schema="something-else"), "not an 'auscult-targets'"),
+        (lambda d: d.update(schema="something-else"), "not an auscult targets.*'auscult-targets'"),
         (lambda d: d.update(schema_version=[2, 0]), "upgrade auscult"),
         (lambda d: d.update(frame="camera"), "frame 'base'"),
         (lambda d: d.update(session_sha256="abc"), "64 lower-case hex"),

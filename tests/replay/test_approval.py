@@ -109,7 +109,7 @@ def test_round_trip(session: Path, key: tuple[Path, dict[str, Ed25519PublicKey]]
         (lambda d: d["targets"].update(path="processed/../../x.json"), "does not verify"),
         (lambda d: d["signature"].update(key_id="0" * 16), "key id does not match"),
         (lambda d: d.pop("signature"), "not signed"),
-        (lambda d: d.update(format="other"), "malformed"),
+        (lambda d: d.update(format="other"), "not an auscult approval document"),
         (lambda d: d["signature"].update(value="!!"), "malformed signature"),
     ],
 )

@@ -206,7 +206,7 @@ def _without(doc: dict[str, Any], table: str, key: str) -> dict[str, Any]:
 @pytest.mark.parametrize(
     ("mutate", "message"),
     [
-        (lambda d: {**d, "schema": "other"}, "not a virtual-rig ready file"),
+        (lambda d: {**d, "schema": "other"}, "not an auscult virtual-rig ready-file document"),
         (lambda d: {**d, "schema_version": [2, 0]}, "newer than this auscult reads"),
         (lambda d: {**d, "schema_version": "1"}, r"\[major, minor\]"),
         (lambda d: _without(d, "ur", "rtde_port"), "ur.rtde_port"),

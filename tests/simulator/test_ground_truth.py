@@ -183,7 +183,7 @@ def test_malformed_documents_name_what_is_wrong(truth: GroundTruth) -> None:
     good = _doc(truth)
     ground_truth_from_dict(good)
     cases: list[tuple[dict[str, object], str]] = [
-        ({**good, "schema": "something"}, r"not an auscult ground-truth file"),
+        ({**good, "schema": "something"}, r"not an auscult ground-truth.*.auscult-ground-truth."),
         ({**good, "schema_version": [2, 0]}, r"schema 2.0, newer than this auscult reads"),
         ({**good, "schema_version": "1.0"}, r"schema_version must be \[major, minor\]"),
         ({**good, "frame": "body"}, r"frame must be 'base'"),
