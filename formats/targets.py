@@ -33,10 +33,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formats.documents import TARGETS
+from formats.session_folder import SESSION_FILE, TARGETS_FILE
 from formats.targets_model import (
     LANDMARK_NAMES,
     MAX_UNCERTAINTY_M,
-    TARGETS_FILE,
     UNIT_TOLERANCE,
     LandmarkSummary,
     ReviewCode,
@@ -340,7 +340,7 @@ def targets_from_dict(doc: object, *, where: str = "targets") -> TargetsDocument
         raise TargetsError(f"{where}.needs_review must be true or false")
     return TargetsDocument(
         session_sha256=sha,
-        session_file=_string(doc.get("session_file", "session.mcap"), f"{where}.session_file"),
+        session_file=_string(doc.get("session_file", SESSION_FILE), f"{where}.session_file"),
         session_id=_string(doc.get("session_id", ""), f"{where}.session_id"),
         sites=_sites(_get(doc, "sites", where), where),
         unplaced=_unplaced(doc.get("unplaced", []), where),

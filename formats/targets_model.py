@@ -20,8 +20,6 @@ if TYPE_CHECKING:
 
     from formats.geometry import Vector
 
-TARGETS_FILE: Final = "targets.json"
-"""Name of the document inside a session's ``processed/`` folder."""
 LANDMARK_NAMES: Final = ("nipple_left", "nipple_right", "navel")
 MAX_UNCERTAINTY_M: Final = 0.1
 UNIT_TOLERANCE: Final = 1e-3

@@ -30,6 +30,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from formats.errors import AuscultError
+from formats.session_folder import PROCESSED_DIR, REGISTRATION_FILE, SESSION_FILE
 from processing.errors import ProcessingError
 from processing.landing.stage import (
     LandingOptions,
@@ -40,8 +41,8 @@ from processing.landing.stage import (
 )
 from processing.progress import ProgressCallback, no_progress
 from processing.registration_params import Mode
-from processing.registration_record import PROCESSED_DIR, REGISTRATION_FILE, read_registration
-from processing.session_views import SESSION_FILE, load_scan_session, session_file
+from processing.registration_record import read_registration
+from processing.session_views import load_scan_session, session_file
 from processing.stage_registration import CalibrationOverride, register_session
 
 if TYPE_CHECKING:

@@ -48,7 +48,6 @@ FloatArray = npt.NDArray[np.float64]
 Displacement = Callable[[FloatArray, float], FloatArray]
 """``d(points (N, 3), t_s) -> (N, 3)``: where rest points have moved to at time ``t_s``."""
 
-EVALUATION_FILE: Final = "evaluation.json"
 PAPER_TARGETS: Final = ("aortic", "pulmonary", "tricuspid", "mitral")
 """The four surface targets: the paper's valve sites (Fig. 7), from the anatomical map."""
 BODY_GATE_M: Final = 0.02

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING, Any, Final
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -15,8 +15,6 @@ if TYPE_CHECKING:
     from formats.geometry import Matrix
     from processing.calibration_views import CalibrationSession
     from processing.hand_eye import HandEyeResult
-
-HAND_EYE_FILE: Final = "hand_eye.json"
 
 
 def _mat(T: Matrix) -> list[list[float]]:

@@ -12,24 +12,20 @@ import json
 import math
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Final
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from formats.documents import REGISTRATION
 from formats.errors import AuscultError
 from formats.geometry import Matrix, check_transform
+from formats.session_folder import PROCESSED_DIR, REGISTRATION_FILE
 from processing.errors import ProcessingError
 
 if TYPE_CHECKING:
     from pathlib import Path
 
     from processing.registration import RegistrationResult
-
-REGISTRATION_FILE: Final = "registration.json"
-SURFACE_FILE: Final = "surface.ply"
-MESH_FILE: Final = "surface_mesh.ply"
-PROCESSED_DIR: Final = "processed"
 
 
 def _mat(T: Any) -> list[list[float]]:

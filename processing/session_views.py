@@ -34,6 +34,7 @@ from formats.images import decode_color
 from formats.metadata import SessionKind
 from formats.reader import SessionReader
 from formats.scan_poses import ScanPose, group_scan_poses
+from formats.session_folder import SESSION_FILE
 from formats.topics import Topics
 from formats.trajectory import PoseTrajectory
 from processing.depth_fusion import (
@@ -56,7 +57,6 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-SESSION_FILE = "session.mcap"
 STILL_TRANSLATION_M = 0.0002
 """A frame's flange pose may differ this much from the pose's middle frame (the UR5e settles to
 well under 0.1 mm; anything more is the robot still arriving)."""

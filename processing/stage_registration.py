@@ -15,15 +15,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from formats.geometry import check_transform
+from formats.session_folder import MESH_FILE, PROCESSED_DIR, REGISTRATION_FILE, SURFACE_FILE
 from processing.errors import ProcessingError
 from processing.progress import ProgressCallback, no_progress
 from processing.registration import RegistrationResult, register_views
 from processing.registration_params import Mode, RegistrationParams
 from processing.registration_record import (
-    MESH_FILE,
-    PROCESSED_DIR,
-    REGISTRATION_FILE,
-    SURFACE_FILE,
     registration_document,
 )
 from processing.session_views import ScanSession, load_scan_session

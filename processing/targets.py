@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from formats.session_folder import SESSION_FILE
 from formats.targets import (
     LANDMARK_NAMES,
     LandmarkSummary,
@@ -34,7 +35,6 @@ if TYPE_CHECKING:
 
 LANDMARKS_SCHEMA = "auscult-landmarks"
 LANDMARKS_SCHEMA_VERSION = (1, 0)
-LANDMARKS_FILE = "landmarks.json"
 
 
 def _vec(v: object) -> list[float]:
@@ -80,7 +80,7 @@ def build_targets(
     site_map: SiteMap,
     session_sha256: str,
     session_id: str = "",
-    session_file: str = "session.mcap",
+    session_file: str = SESSION_FILE,
     inputs: Mapping[str, dict[str, str]] | None = None,
     extra_reasons: tuple[ReviewReason, ...] = (),
     software_version: str = "",

@@ -11,10 +11,11 @@ Entry point::
 handling; the modules hold the details.
 """
 
+from formats.session_folder import SESSION_FILE
 from recorder.errors import PreflightError, RecorderError, ScanError
 from recorder.health import RecordStatus, StatusCallback, StreamStatus
 from recorder.options import Device, LossPolicy, RecordOptions
-from recorder.session import SESSION_FILE, record_session
+from recorder.session import record_session
 
 __all__ = [
     "SESSION_FILE",

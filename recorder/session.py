@@ -41,6 +41,7 @@ from formats.errors import AuscultError
 from formats.events import EventKind
 from formats.metadata import ClockAnchor, SessionInfo, SessionKind
 from formats.samples import CameraInfoSample, Event
+from formats.session_folder import SESSION_FILE
 from formats.topics import Frames
 from formats.writer import SessionWriter, calibration_transforms
 from recorder.acquisition import CameraReader, PolledStream, RobotPoller, SampleQueue
@@ -74,7 +75,6 @@ if TYPE_CHECKING:
     from rig.ur.connection import RtdeSample
 
 _log = logging.getLogger(__name__)
-SESSION_FILE: Final = "session.mcap"
 _JOIN_S: Final = 5.0
 
 

@@ -43,6 +43,7 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from formats.documents import APPROVAL
+from formats.session_folder import APPROVAL_FILE, SESSION_FILE
 from replay.errors import ApprovalError, TargetsError
 from replay.keys import SigningKey, demo_key_id, key_id, raw_public_bytes
 from replay.sites import TargetSet, load_targets, sha256_file
@@ -50,8 +51,6 @@ from replay.sites import TargetSet, load_targets, sha256_file
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
-APPROVAL_FILE: Final = "approval.json"
-SESSION_FILE: Final = "session.mcap"
 DEFAULT_TARGETS: Final = "processed/targets.json"
 DEFAULT_MAX_AGE_S: Final = 24 * 3600.0
 CLOCK_SKEW_S: Final = 300.0
@@ -201,7 +200,7 @@ def _triple(value: Any) -> tuple[float, float, float]:
 def _parse(doc: Any) -> Approval:
     if not isinstance(doc, dict):
         raise TypeError("the document is not a JSON object")
-    version = APPROVAL.check(doc, where="approval.json", error=ApprovalError)
+    version = APPROVAL.check(doc, where=APPROVAL_FILE, error=ApprovalError)
     sites = []
     for raw in doc["sites"]:
         force = float(raw["force_n"])

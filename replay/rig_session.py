@@ -25,7 +25,7 @@ from formats.metadata import (
     SessionKind,
 )
 from formats.reader import SessionReader
-from replay.approval import SESSION_FILE
+from formats.session_folder import APPROVAL_FILE, SESSION_FILE, replay_number
 from replay.executor import Executor
 from replay.force_loop import SpringForceLoop
 from replay.log import ReplayLog
@@ -83,7 +83,7 @@ def _session_record(
     base_id = source.session_id if source is not None else (approval.session_id or "session")
 
     def make(path: Path) -> SessionInfo:
-        n = path.stem.rsplit("-", 1)[-1]
+        n = replay_number(path)
         return SessionInfo(
             session_id=f"{base_id}-replay-{n}",
             subject_id=subject,
@@ -94,7 +94,7 @@ def _session_record(
             derived_from={
                 SESSION_FILE: approval.session.sha256,
                 approval.targets.path: approval.targets.sha256,
-                "approval.json": prepared.approval.sha256,
+                APPROVAL_FILE: prepared.approval.sha256,
             },
             notes=f"approved by {approval.clinician}",
         )

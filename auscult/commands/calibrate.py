@@ -32,10 +32,11 @@ from auscult import __version__
 from auscult.commands.process import _progress
 from auscult.console import console, err_console
 from formats.geometry import matrix_to_pose_vector
+from formats.session_folder import HAND_EYE_FILE
 from processing.calibration_views import load_calibration_session
 from processing.errors import ProcessingError
 from processing.hand_eye import calibrate_hand_eye, rotvec_deg
-from processing.hand_eye_record import HAND_EYE_FILE, difference, hand_eye_document
+from processing.hand_eye_record import difference, hand_eye_document
 from processing.stage_registration import processed_dir
 from processing.staged_files import StagedFiles
 

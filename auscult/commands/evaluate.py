@@ -22,9 +22,9 @@ from rich.table import Table
 from auscult import __version__
 from auscult.commands.evaluate_landing import landing_section
 from auscult.console import console
+from formats.session_folder import EVALUATION_FILE
 from processing.errors import ProcessingError
 from processing.evaluation import (
-    EVALUATION_FILE,
     PAPER_TARGETS,
     RegistrationEvaluation,
     Truth,

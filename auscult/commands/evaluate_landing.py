@@ -13,8 +13,9 @@ from typing import TYPE_CHECKING, Any
 from rich.table import Table
 
 from auscult.console import console
+from formats.session_folder import TARGETS_FILE
 from formats.sitemap import BodyFrame
-from formats.targets import TARGETS_FILE, TargetsError, load_targets
+from formats.targets import TargetsError, load_targets
 from processing.errors import ProcessingError
 from processing.landing.evaluation import LandingEvaluation, evaluate_landing
 

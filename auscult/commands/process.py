@@ -27,11 +27,11 @@ from auscult.commands.process_landing import (
 from auscult.console import ProgressCallback, console, err_console, progress_bar
 from formats.config import load_toml
 from formats.errors import AuscultError
+from formats.session_folder import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
 from processing.batch import ProcessOptions
 from processing.errors import ProcessingError
 from processing.landmarks.model import Detector
 from processing.registration_params import Mode
-from processing.registration_record import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
 from processing.stage_registration import CalibrationOverride, processed_dir, register_session
 
 if TYPE_CHECKING:

@@ -32,6 +32,7 @@ from auscult.review.errors import ReviewError
 from formats.errors import AuscultError
 from formats.geometry import check_transform, invert, transform_points
 from formats.reader import SessionReader
+from formats.session_folder import APPROVAL_FILE, PROCESSED_DIR, SESSION_FILE, TARGETS_FILE
 from formats.targets import TargetsDocument, TargetsError, sha256_file, targets_from_dict
 
 if TYPE_CHECKING:
@@ -41,10 +42,7 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
-SESSION_FILE: Final = "session.mcap"
-PROCESSED: Final = "processed"
-DEFAULT_TARGETS: Final = "processed/targets.json"
-APPROVAL_FILE: Final = "approval.json"
+DEFAULT_TARGETS: Final = f"{PROCESSED_DIR}/{TARGETS_FILE}"
 COLOUR_SEARCH_NS: Final = 1_000_000_000
 """The colour frame of a view is searched this far either side of the view's stamp (frames come
 at 30 fps; the landing stage took the nearest one inside the pose's capture window)."""
@@ -252,7 +250,7 @@ def _views(session_dir: Path, registration: dict[str, Any]) -> tuple[ColourView,
                     continue
                 nearest = min(frames, key=lambda f: abs(f.stamp_ns - stamp))
                 overlay = (
-                    session_dir / PROCESSED / f"overlay_{index:02d}.png"
+                    session_dir / PROCESSED_DIR / f"overlay_{index:02d}.png"
                 )  # processing.overlays
                 views.append(
                     ColourView(
@@ -310,7 +308,7 @@ def load_review_inputs(session_dir: Path, targets_path: str | None = None) -> Re
             f"{targets.session_sha256[:12]}..., {SESSION_FILE} has {session_sha[:12]}...); "
             f"run `auscult process {session_dir}` again"
         )
-    processed = session_dir / PROCESSED
+    processed = session_dir / PROCESSED_DIR
     registration = _json_file(processed / "registration.json", required=True)
     assert registration is not None
     points, colours, normals = _surface(processed / "surface.ply")

@@ -23,12 +23,13 @@ import numpy as np
 from auscult.review.approach import approach_plan
 from auscult.review.decision import DecisionResult, PageStamp, decide
 from auscult.review.errors import EditRefusedError, ReviewError
-from auscult.review.inputs import APPROVAL_FILE, inside_session, load_review_inputs
+from auscult.review.inputs import inside_session, load_review_inputs
 from auscult.review.page_data import page_json, surface_json
 from auscult.review.plan import ReviewPlan
 from auscult.review.quality import registration_quality, stream_health
 from auscult.review.reprojection import BodySurface, outward_of
 from formats.errors import AuscultError
+from formats.session_folder import APPROVAL_FILE
 from formats.sitemap import BodyFrame
 from replay.approval import Decision, read_approval, verify_approval
 from replay.keys import demo_key_id, load_trusted_keys

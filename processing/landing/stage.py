@@ -31,8 +31,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import open3d as o3d
 
-from formats.targets import (
+from formats.session_folder import (
+    LANDMARKS_FILE,
+    PROCESSED_DIR,
+    REGISTRATION_FILE,
+    SURFACE_FILE,
     TARGETS_FILE,
+)
+from formats.targets import (
     ReviewCode,
     ReviewReason,
     TargetsDocument,
@@ -49,15 +55,12 @@ from processing.landmarks.model import Detector, LandmarkView
 from processing.overlays import draw_overlay, overlay_name, write_png
 from processing.progress import ProgressCallback, no_progress
 from processing.registration_record import (
-    PROCESSED_DIR,
-    REGISTRATION_FILE,
-    SURFACE_FILE,
     RegistrationRecord,
     read_registration,
 )
 from processing.session_views import ScanSession, load_scan_session, session_file
 from processing.staged_files import StagedFiles
-from processing.targets import LANDMARKS_FILE, build_targets, landmarks_document
+from processing.targets import build_targets, landmarks_document
 from processing.uncertainty import UncertaintyParams
 
 if TYPE_CHECKING:

@@ -7,8 +7,6 @@ a simulated session; ``load_ground_truth`` reads and validates them.
 """
 
 from simulator.ground_truth.files import (
-    GROUND_TRUTH_FILE,
-    SURFACE_FILE,
     distance_to_surface_m,
     load_ground_truth,
     load_true_surface,
@@ -27,8 +25,6 @@ from simulator.ground_truth.schema import (
 )
 
 __all__ = [
-    "GROUND_TRUTH_FILE",
-    "SURFACE_FILE",
     "GroundTruth",
     "GroundTruthError",
     "SurfaceRef",

@@ -11,12 +11,13 @@ import hashlib
 import json
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 import open3d as o3d
 
+from formats.session_folder import GROUND_TRUTH_FILE, GROUND_TRUTH_SURFACE_FILE
 from formats.topics import Frames
 from simulator.bodies.meshing import MeshRaycaster
 from simulator.ground_truth.model import GroundTruth, GroundTruthError, SurfaceRef
@@ -26,9 +27,6 @@ if TYPE_CHECKING:
     from simulator.scene import SceneMesh
 
 FloatArray = npt.NDArray[np.float64]
-
-GROUND_TRUTH_FILE: Final = "ground_truth.json"
-SURFACE_FILE: Final = "ground_truth_surface.ply"
 
 
 def _sha256(path: Path) -> str:
@@ -69,7 +67,7 @@ def write_ground_truth(
     out_dir = Path(directory)
     out_dir.mkdir(parents=True, exist_ok=True)
     json_path = out_dir / GROUND_TRUTH_FILE
-    ply_path = out_dir / SURFACE_FILE
+    ply_path = out_dir / GROUND_TRUTH_SURFACE_FILE
     for p in (json_path, ply_path) if surface is not None else (json_path,):
         if p.exists() and not overwrite:
             raise GroundTruthError(f"{p} exists; refusing to overwrite it (pass overwrite=True)")
@@ -88,7 +86,7 @@ def write_ground_truth(
         doc_gt = replace(
             gt,
             surface=SurfaceRef(
-                file=SURFACE_FILE,
+                file=GROUND_TRUTH_SURFACE_FILE,
                 sha256=_sha256(ply_path),
                 frame=Frames.BASE,
                 vertices=len(surface.vertices),

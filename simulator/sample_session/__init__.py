@@ -15,7 +15,6 @@ what the recorder (issue 5) writes on that rig: the same topics, clocks and even
 """
 
 from simulator.sample_session.generate import (
-    SESSION_FILE,
     GeneratedSession,
     default_session_id,
     generate_session,
@@ -24,7 +23,6 @@ from simulator.sample_session.scenario import Scenario, build_scenario, configur
 from simulator.sample_session.spec import Routine, SessionSpec
 
 __all__ = [
-    "SESSION_FILE",
     "GeneratedSession",
     "Routine",
     "Scenario",

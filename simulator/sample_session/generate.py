@@ -29,10 +29,11 @@ import numpy as np
 from formats.mcap_file import RosMcapFile
 from formats.metadata import ClockAnchor, SessionInfo, SessionKind
 from formats.samples import CameraInfoSample
+from formats.session_folder import GROUND_TRUTH_FILE, GROUND_TRUTH_SURFACE_FILE, SESSION_FILE
 from formats.topics import Frames
 from formats.writer import SessionWriter, calibration_transforms
 from simulator.errors import SimulationError
-from simulator.ground_truth import GROUND_TRUTH_FILE, SURFACE_FILE, write_ground_truth
+from simulator.ground_truth import write_ground_truth
 from simulator.sample_session.camera import (
     FrameMaker,
     PrefetchedRenders,
@@ -70,7 +71,6 @@ if TYPE_CHECKING:
     from simulator.sample_session.plan import Timeline
 
 _log = logging.getLogger(__name__)
-SESSION_FILE: Final = "session.mcap"
 WORLD_TIME_AT_START_S: Final = 12.0
 """World time (the breathing clock) when the recording starts: the virtual rig had been up a
 while, as it would be when a recorder connects."""
@@ -112,7 +112,7 @@ def default_session_id(config: SimConfig, spec: SessionSpec) -> str:
 
 
 def _check_free(directory: Path) -> None:
-    for name in (SESSION_FILE, GROUND_TRUTH_FILE, SURFACE_FILE):
+    for name in (SESSION_FILE, GROUND_TRUTH_FILE, GROUND_TRUTH_SURFACE_FILE):
         if (directory / name).exists():
             raise SimulationError(
                 f"{directory / name} exists; a generated session never replaces one: choose "
@@ -172,7 +172,7 @@ def generate_session(
         )
     except BaseException:
         partial.unlink(missing_ok=True)
-        for name in (SESSION_FILE, GROUND_TRUTH_FILE, SURFACE_FILE):
+        for name in (SESSION_FILE, GROUND_TRUTH_FILE, GROUND_TRUTH_SURFACE_FILE):
             (directory / name).unlink(missing_ok=True)
         if created and not any(directory.iterdir()):
             directory.rmdir()

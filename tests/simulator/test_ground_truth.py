@@ -10,13 +10,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 from formats import geometry as g
+from formats.session_folder import GROUND_TRUTH_FILE, GROUND_TRUTH_SURFACE_FILE
 from formats.sitemap import body_frame_from_landmarks, builtin_site_map, parse_site_map
 from simulator.bodies import BreathingParams, PlacedBody, make_body, place_body
 from simulator.bodies.mesh_body import load_mesh_body
 from simulator.bodies.meshing import MeshRaycaster
 from simulator.ground_truth import (
-    GROUND_TRUTH_FILE,
-    SURFACE_FILE,
     GroundTruth,
     GroundTruthError,
     compute_ground_truth,
@@ -127,7 +126,7 @@ def test_json_and_surface_round_trip(
     gt = compute_ground_truth(placed, T_tool0_camera=T_hand_eye)
     path = write_ground_truth(gt, tmp_path, surface=placed.body_mesh)
     assert path == tmp_path / GROUND_TRUTH_FILE
-    assert (tmp_path / SURFACE_FILE).is_file()
+    assert (tmp_path / GROUND_TRUTH_SURFACE_FILE).is_file()
     back = load_ground_truth(tmp_path)
     for a, b in zip(gt.sites, back.sites, strict=True):
         assert a.name == b.name
@@ -156,7 +155,7 @@ def test_files_are_not_overwritten_and_tampering_is_caught(
         write_ground_truth(truth, tmp_path, surface=placed.body_mesh)
     write_ground_truth(truth, tmp_path, surface=placed.body_mesh, overwrite=True)
     gt = load_ground_truth(tmp_path / GROUND_TRUTH_FILE)
-    ply = tmp_path / SURFACE_FILE
+    ply = tmp_path / GROUND_TRUTH_SURFACE_FILE
     data = bytearray(ply.read_bytes())
     data[-5] ^= 0xFF
     ply.write_bytes(bytes(data))
