@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
 from formats.errors import AuscultError
+from formats.session_folder import SESSION_FILE
 
 if TYPE_CHECKING:
     import os
@@ -194,7 +195,7 @@ class TargetsDocument:
     """
 
     session_sha256: str
-    session_file: str = "session.mcap"
+    session_file: str = SESSION_FILE
     session_id: str = ""
     sites: tuple[TargetSite, ...] = ()
     unplaced: tuple[UnplacedSite, ...] = ()

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import queue
-import re
 import threading
 import time
 from collections import deque
@@ -28,6 +27,7 @@ from formats import fast_cdr
 from formats.errors import SessionExistsError
 from formats.geometry import matrix_to_quaternion
 from formats.samples import Event
+from formats.session_folder import SessionFolder, claim_next
 from formats.topics import Frames, Topics
 from formats.writer import SessionWriter, calibration_transforms
 from rig import session_messages
@@ -46,16 +46,9 @@ if TYPE_CHECKING:
     from rig.stethoscope.driver import Stethoscope
 
 _log = logging.getLogger(__name__)
-_NAME = re.compile(r"^replay-(\d+)\.mcap$")
 _CHUNK_BYTES: Final = 512 * 1024
 """Small chunks: a crash loses at most a few seconds of the run."""
 _AUDIO_KEEP_S: Final = 120.0
-
-
-def next_replay_path(session_dir: Path) -> Path:
-    """``replay-<n>.mcap`` with ``n`` one more than any existing one (from 1)."""
-    numbers = [int(m.group(1)) for p in session_dir.iterdir() if (m := _NAME.match(p.name))]
-    return session_dir / f"replay-{max(numbers, default=0) + 1}.mcap"
 
 
 @dataclass(frozen=True)
@@ -106,20 +99,19 @@ class ReplayLog:
         spring_max_m: float,
     ) -> ReplayLog:
         """Create the next ``replay-<n>.mcap``; ``session(path)`` makes its session record."""
-        for _ in range(100):
-            path = next_replay_path(session_dir)
-            try:
-                writer = SessionWriter(
-                    path,
-                    session=session(path),
-                    clock=clock,
-                    rig=rig,
-                    calibration=calibration,
-                    rig_toml=rig_toml,
-                    chunk_size=_CHUNK_BYTES,
-                )
-            except SessionExistsError:
-                continue  # another replay took this number a moment ago
+        writer = claim_next(
+            SessionFolder(session_dir).next_replay,
+            lambda path: SessionWriter(
+                path,
+                session=session(path),
+                clock=clock,
+                rig=rig,
+                calibration=calibration,
+                rig_toml=rig_toml,
+                chunk_size=_CHUNK_BYTES,
+            ),
+        )
+        if writer is not None:
             return cls(writer, clock, calibration, spring_max_m=spring_max_m)
         raise SessionExistsError(f"cannot find a free replay-<n>.mcap name in {session_dir}")
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 from formats.events import EventKind
+from formats.session_folder import SessionFolder
 from replay.approval import DEFAULT_MAX_AGE_S, VerifiedApproval, verify_approval
 from replay.config import ReplayConfig
 from replay.errors import ApprovalError, MonitorTrip, ReplayAbortedError, ReplayError
@@ -47,7 +48,6 @@ if TYPE_CHECKING:
     from rig.config import RigConfig
 
 _log = logging.getLogger(__name__)
-SURFACE_FILE = "processed/surface.ply"
 
 
 VIRTUAL_RIG_STALE_S = 0.4
@@ -136,7 +136,7 @@ def prepare(session_dir: Path, rig: RigConfig, options: ReplayOptions) -> Prepar
         )
     sites = tuple((verified.targets.site(n), approved[n]) for n in names)
     return PreparedReplay(
-        approval=verified, sites=sites, surface=load_surface(session_dir / SURFACE_FILE)
+        approval=verified, sites=sites, surface=load_surface(SessionFolder(session_dir).surface)
     )
 
 

@@ -31,6 +31,7 @@ from rich.table import Table
 from auscult.console import console, progress_bar
 from auscult.virtual_rig import virtual_rig
 from formats import targets as formats_targets
+from formats.session_folder import SessionFolder
 from formats.synthetic import write_example_session
 from replay.approval import build_approval, sign, write_approval
 from replay.config import ReplayConfig, SiteConfig
@@ -205,10 +206,11 @@ def _exam_session(folder: Path, side: SideChannelClient, sim_config: Path | None
     from simulator.world.patient import build_patient  # noqa: PLC0415
 
     folder.mkdir(parents=True)
-    write_example_session(folder / "session.mcap")
+    layout = SessionFolder(folder)
+    write_example_session(layout.session_file)
     truth = side.ground_truth()
     doc = formats_targets.TargetsDocument(
-        session_sha256=formats_targets.sha256_file(folder / "session.mcap"),
+        session_sha256=formats_targets.sha256_file(layout.session_file),
         sites=tuple(
             formats_targets.TargetSite(
                 name=s["name"], groups=tuple(s.get("groups", ["heart"])), up_mm=0.0,
@@ -220,13 +222,13 @@ def _exam_session(folder: Path, side: SideChannelClient, sim_config: Path | None
             if s["name"] in HEART
         ),
     )  # fmt: skip
-    (folder / "processed").mkdir()
-    formats_targets.write_targets(doc, folder / "processed" / "targets.json")
+    layout.processed.mkdir()
+    formats_targets.write_targets(doc, layout.targets)
     config = SimConfig.load(sim_config) if sim_config is not None else SimConfig()
     mesh = build_patient(config.body).placed.body_mesh
     shift = np.asarray(truth["virtual_rig"]["shift_m"])
     o3d.io.write_triangle_mesh(
-        folder / "processed" / "surface.ply",
+        layout.surface,
         o3d.geometry.TriangleMesh(
             o3d.utility.Vector3dVector(mesh.vertices + shift),
             o3d.utility.Vector3iVector(mesh.triangles),

@@ -43,6 +43,7 @@ from auscult.commands import virtual_scans as vs
 from auscult.console import console, progress_bar
 from formats.errors import AuscultError
 from formats.geometry import invert, rotation_angle
+from formats.session_folder import SessionFolder
 from processing.baseline_multiway import baseline_multiway
 from processing.charuco import detect
 from processing.evaluation import Truth, evaluate_registration
@@ -164,7 +165,7 @@ def session_scan(body: str, *, height_mm: int, seed: int, frames: int, work: Pat
     from simulator.sample_session import SessionSpec, generate_session  # noqa: PLC0415
 
     d = work / f"scan-h{height_mm}-s{seed}"
-    if not (d / "session.mcap").is_file():
+    if not SessionFolder(d).session_file.is_file():
         generate_session(
             d,
             _sim_config(body, seed),
@@ -189,7 +190,7 @@ def calibrate_sessions(body: str, count: int, work: Path) -> tuple[Matrix, dict[
     from simulator.sample_session import Routine, SessionSpec, generate_session  # noqa: PLC0415
 
     d = work / "hand-eye"
-    if not (d / "session.mcap").is_file():
+    if not SessionFolder(d).session_file.is_file():
         spec = SessionSpec(routine=Routine.HAND_EYE, hand_eye_poses=count, frames_per_pose=2)
         generate_session(d, _sim_config(body, 0), spec)
     cal = load_calibration_session(d)

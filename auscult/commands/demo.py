@@ -37,6 +37,7 @@ from auscult.console import console
 from auscult.virtual_rig import virtual_rig
 from formats.errors import AuscultError
 from formats.export import ExportKind
+from formats.session_folder import SessionFolder
 from recorder import RecordOptions
 from replay.config import ReplayConfig
 from replay.run import ReplayOptions, virtual_rig_limits
@@ -57,7 +58,7 @@ def _step(number: int, total: int, text: str) -> None:
 
 def _approvable(session: Path) -> list[str]:
     """The paper's valve sites that processing placed and did not flag for review."""
-    targets = load_targets(session / "processed" / "targets.json")
+    targets = load_targets(SessionFolder(session).targets)
     placed = {s.name: s for s in targets.sites}
     names = [n for n in PAPER_SITES if n in placed and not placed[n].needs_review]
     for n in PAPER_SITES:
@@ -78,16 +79,17 @@ def _outputs(session: Path, wav_dir: Path) -> Table:
     table = Table(title=f"what the demo wrote in {session}", title_justify="left")
     table.add_column("file")
     table.add_column("open it with")
+    folder = SessionFolder(session)
     rows = [
-        (session / "session.mcap", "Foxglove, ros2 bag play, rosbags; auscult inspect"),
-        (session / "ground_truth.json", "the virtual rig's truth (auscult evaluate)"),
-        (session / "processed" / "surface.ply", "any PLY viewer (MeshLab, Open3D)"),
-        (session / "processed" / "targets.json", "auscult review (the clinician's page)"),
-        (session / "processed" / "overlays", "PNG: landmarks, midline and sites per view"),
-        (session / "processed" / "evaluation.json", "errors against the ground truth"),
-        (session / "approval.json", "the signed decision (auscult replay checks it)"),
-        (session / "replay-plan.png", "the replay plan"),
-        *((p, "the replay log (Foxglove; auscult inspect)") for p in session.glob("replay-*.mcap")),
+        (folder.session_file, "Foxglove, ros2 bag play, rosbags; auscult inspect"),
+        (folder.ground_truth, "the virtual rig's truth (auscult evaluate)"),
+        (folder.surface, "any PLY viewer (MeshLab, Open3D)"),
+        (folder.targets, "auscult review (the clinician's page)"),
+        (folder.overlays, "PNG: landmarks, midline and sites per view"),
+        (folder.evaluation, "errors against the ground truth"),
+        (folder.approval, "the signed decision (auscult replay checks it)"),
+        (folder.replay_plan, "the replay plan"),
+        *((p, "the replay log (Foxglove; auscult inspect)") for p in folder.replays()),
         (wav_dir, "one WAV per site's dwell"),
     ]
     for path, how in rows:
@@ -153,11 +155,11 @@ def demo_command(
         config = replace(config, site=replace(config.site, dwell_s=dwell_s))
         replay_options = ReplayOptions(config=config, allow_demo_key=True)
         rig = virtual_rig_limits(handle.config)
-        show_plan(session, rig, replay_options, session / "replay-plan.png")
+        show_plan(session, rig, replay_options, SessionFolder(session).replay_plan)
         report = replay_on(session, rig, replay_options)
 
     _step(6, total, "export the stethoscope audio of each site")
-    wav_dir = session / "replay-audio"
+    wav_dir = SessionFolder(session).replay_audio
     if report.log_path is not None:
         export_command(report.log_path, to=ExportKind.WAV, out=wav_dir)
     console.print(_outputs(session, wav_dir))

@@ -27,7 +27,7 @@ from auscult.commands.process_landing import (
 from auscult.console import ProgressCallback, console, err_console, progress_bar
 from formats.config import load_toml
 from formats.errors import AuscultError
-from formats.session_folder import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
+from formats.session_folder import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE, SessionFolder
 from processing.batch import ProcessOptions
 from processing.errors import ProcessingError
 from processing.landmarks.model import Detector
@@ -226,7 +226,7 @@ def process_command(  # noqa: PLR0917 - typer options
             force=force,
             software_version=__version__,
         )
-        if session.is_dir() and not (session / "session.mcap").is_file():
+        if session.is_dir() and not SessionFolder(session).session_file.is_file():
             run_folder(session, full, jobs=jobs)
         else:
             run_all(session, full, print_registration)

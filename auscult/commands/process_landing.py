@@ -15,6 +15,7 @@ from rich.table import Table
 
 from auscult import __version__
 from auscult.console import console, err_console, progress_bar
+from formats.session_folder import SessionFolder
 from formats.sitemap import SiteMap, resolve_site_map
 from processing.batch import (
     SUMMARY_FILE,
@@ -123,7 +124,7 @@ def run_all(
     with progress_bar("processing") as bar:
         outcome = process_session(session, options, progress=bar)
     if outcome.registration is not None:
-        print_registration(outcome.registration, outcome.session / "processed")
+        print_registration(outcome.registration, SessionFolder(outcome.session).processed)
     if outcome.landing is not None:
         print_landing(outcome.landing)
     if outcome.registered:

@@ -21,12 +21,12 @@ from auscult.virtual_rig import SIM, virtual_rig
 from formats.errors import FormatError
 from formats.metadata import SessionKind
 from formats.reader import SessionReader
+from formats.session_folder import SessionFolder
 from replay.config import ReplayConfig
 from replay.errors import ApprovalError, ReplayError
 from replay.keys import load_trusted_keys
 from replay.plan_figure import plan_figure
 from replay.run import (
-    SURFACE_FILE,
     PreparedReplay,
     ReplayOptions,
     ReplayReport,
@@ -126,11 +126,11 @@ def show_plan(session: Path, rig: RigConfig, options: ReplayOptions, plot: Path)
         prepared = prepare(session, rig, options)
     except ApprovalError as err:
         err_console.print(f"[yellow]not approved:[/] {err}\nplanning every site at 5 N instead")
-        targets = load_targets(session / "processed" / "targets.json")
+        targets = load_targets(SessionFolder(session).targets)
         prepared = PreparedReplay(
             approval=None,  # type: ignore[arg-type]  # only the sites and surface are used
             sites=tuple((s, 5.0) for s in targets.sites),
-            surface=load_surface(session / SURFACE_FILE),
+            surface=load_surface(SessionFolder(session).surface),
         )
     plan = make_plan(prepared, rig, options.config, HOME_Q_REFERENCE)
     console.print(_plan_table(plan))
@@ -219,7 +219,7 @@ def replay_command(  # noqa: PLR0917 - typer options
     template = None if rig == SIM else RigConfig.load(Path(rig))
     if plan_only:
         rig_config = template or RigConfig(ur=UrConfig(host="127.0.0.1"))
-        show_plan(session, rig_config, options, plot or session / "replay-plan.png")
+        show_plan(session, rig_config, options, plot or SessionFolder(session).replay_plan)
         return
     with ExitStack() as stack:
         if virtual:

@@ -32,7 +32,13 @@ from auscult.review.errors import ReviewError
 from formats.errors import AuscultError
 from formats.geometry import check_transform, invert, transform_points
 from formats.reader import SessionReader
-from formats.session_folder import APPROVAL_FILE, PROCESSED_DIR, SESSION_FILE, TARGETS_FILE
+from formats.session_folder import (
+    APPROVAL_FILE,
+    PROCESSED_DIR,
+    SESSION_FILE,
+    TARGETS_FILE,
+    SessionFolder,
+)
 from formats.targets import TargetsDocument, TargetsError, sha256_file, targets_from_dict
 
 if TYPE_CHECKING:
@@ -308,10 +314,10 @@ def load_review_inputs(session_dir: Path, targets_path: str | None = None) -> Re
             f"{targets.session_sha256[:12]}..., {SESSION_FILE} has {session_sha[:12]}...); "
             f"run `auscult process {session_dir}` again"
         )
-    processed = session_dir / PROCESSED_DIR
-    registration = _json_file(processed / "registration.json", required=True)
+    folder = SessionFolder(session_dir)
+    registration = _json_file(folder.registration, required=True)
     assert registration is not None
-    points, colours, normals = _surface(processed / "surface.ply")
+    points, colours, normals = _surface(folder.surface)
     try:
         with SessionReader(session) as reader:
             info = reader.session
@@ -333,7 +339,7 @@ def load_review_inputs(session_dir: Path, targets_path: str | None = None) -> Re
         targets=targets,
         targets_sha256=targets_sha,
         registration=registration,
-        landmarks=_json_file(processed / "landmarks.json", required=False),
+        landmarks=_json_file(folder.landmarks, required=False),
         views=_views(session_dir, registration),
         surface_points=points,
         surface_colours=colours,

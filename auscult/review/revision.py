@@ -20,33 +20,20 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import os
-import re
 import tempfile
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from auscult.review.errors import ReviewError
+from formats.session_folder import SessionFolder, claim_next
 from formats.targets import targets_json
 
 if TYPE_CHECKING:
     from auscult.review.plan import ReviewPlan
     from formats.targets import TargetsDocument
-
-PROCESSED: Final = "processed"
-REVISION_PATTERN: Final = re.compile(r"^targets-r(\d{1,6})\.json$")
-
-
-def next_revision_number(processed: Path) -> int:
-    """The number after the highest ``targets-r<N>.json`` present (at least 2)."""
-    numbers = [
-        int(m.group(1))
-        for p in processed.iterdir()
-        if (m := REVISION_PATTERN.match(p.name)) is not None
-    ]
-    return max([1, *numbers]) + 1
 
 
 def revised_document(
@@ -107,7 +94,8 @@ def write_revision(
     now: dt.datetime | None = None,
 ) -> tuple[str, str]:
     """Write the next revision; returns its path relative to the session folder and SHA-256."""
-    processed = session_dir / PROCESSED
+    folder = SessionFolder(session_dir)
+    processed = folder.processed
     doc = revised_document(
         plan,
         base_path=base_path,
@@ -122,13 +110,14 @@ def write_revision(
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        for _ in range(100):
-            name = f"targets-r{next_revision_number(processed)}.json"
-            try:
-                os.link(tmp, processed / name)
-            except FileExistsError:
-                continue
-            return f"{PROCESSED}/{name}", hashlib.sha256(data).hexdigest()
+
+        def link(path: Path) -> Path:
+            os.link(tmp, path)  # refuses an existing name: a revision is never overwritten
+            return path
+
+        path = claim_next(lambda: folder.revision(folder.next_revision_number()), link)
+        if path is not None:
+            return path.relative_to(session_dir).as_posix(), hashlib.sha256(data).hexdigest()
     finally:
         Path(tmp).unlink(missing_ok=True)
     raise ReviewError(f"could not find a free revision name in {processed}; tidy the folder")

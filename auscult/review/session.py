@@ -29,7 +29,7 @@ from auscult.review.plan import ReviewPlan
 from auscult.review.quality import registration_quality, stream_health
 from auscult.review.reprojection import BodySurface, outward_of
 from formats.errors import AuscultError
-from formats.session_folder import APPROVAL_FILE
+from formats.session_folder import APPROVAL_FILE, SessionFolder
 from formats.sitemap import BodyFrame
 from replay.approval import Decision, read_approval, verify_approval
 from replay.keys import demo_key_id, load_trusted_keys
@@ -311,7 +311,7 @@ class ReviewSession:
                 self._replay_surface = Surface(
                     self.inputs.surface_points,
                     self.inputs.surface_normals,
-                    source=str(self.inputs.session_dir / "processed" / "surface.ply"),
+                    source=str(SessionFolder(self.inputs.session_dir).surface),
                 )
             self._approach = approach_plan(
                 self.plan, self._replay_surface, self.settings.rig, self.settings.replay_config

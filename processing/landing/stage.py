@@ -35,6 +35,7 @@ from formats.session_folder import (
     LANDMARKS_FILE,
     PROCESSED_DIR,
     REGISTRATION_FILE,
+    SESSION_FILE,
     SURFACE_FILE,
     TARGETS_FILE,
 )
@@ -184,7 +185,7 @@ def landmark_views(session: ScanSession, record: RegistrationRecord) -> list[Lan
 
 def _inputs(session_sha: str, out_dir: Path, options: LandingOptions) -> dict[str, dict[str, str]]:
     return {
-        "session": {"file": "session.mcap", "sha256": session_sha},
+        "session": {"file": SESSION_FILE, "sha256": session_sha},
         "registration": {
             "file": f"{PROCESSED_DIR}/{REGISTRATION_FILE}",
             "sha256": sha256_file(out_dir / REGISTRATION_FILE),

@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from auscult.review.plan import ReviewPlan
-from auscult.review.revision import next_revision_number, write_revision
+from auscult.review.revision import write_revision
+from formats.session_folder import SessionFolder
 from formats.targets import ReviewCode, load_targets
 from replay.sites import load_targets as replay_load_targets
 
@@ -37,7 +38,7 @@ def test_revisions_count_up_and_never_replace_a_file(
     (processed / "targets-r2.json").write_text("someone else's file")
     (processed / "targets-r7.txt").write_text("not a revision")
     before = {p.name: p.read_bytes() for p in processed.iterdir()}
-    assert next_revision_number(processed) == 3
+    assert SessionFolder(processed.parent).next_revision_number() == 3
     when = dt.datetime(2026, 1, 2, 3, 4, 5, tzinfo=dt.UTC)
     path, sha = write_revision(
         session_dir,
