@@ -27,6 +27,7 @@ from typing import Any, Final
 import numpy as np
 import numpy.typing as npt
 
+from formats.config import refuse_unknown_keys
 from formats.errors import AuscultError
 from formats.geometry import Matrix, make_transform
 
@@ -146,11 +147,11 @@ class CharucoTarget:
         """The target :meth:`as_dict` describes (unknown keys are refused by name)."""
         known = {"type", "squares_x", "squares_y", "square_m", "marker_m", "dictionary"}
         known |= {"margin_m", "legacy_pattern", "pixels_per_m"}
-        unknown = sorted(set(doc) - known)
-        if unknown or doc.get("type", "charuco") != "charuco":
+        refuse_unknown_keys(doc, known, where="the calibration target", error=AuscultError)
+        if doc.get("type", "charuco") != "charuco":
             raise AuscultError(
-                f"calibration target {doc!r} is not a ChArUco description (unknown keys "
-                f"{unknown}); expected the keys of CharucoTarget.as_dict()"
+                f"calibration target {doc!r} is not a ChArUco description; expected the keys "
+                "of CharucoTarget.as_dict() with type 'charuco'"
             )
         try:
             return cls(**{k: v for k, v in doc.items() if k != "type"})

@@ -46,7 +46,7 @@ def test_board_corners_match_opencv_and_the_sheet_geometry() -> None:
     origin_q = t.T_quad_board @ np.array([0.0, 0.0, 0.0, 1.0])
     assert origin_q[:3] == pytest.approx([-w / 2 + t.margin_m, h / 2 - t.margin_m, 0.0])
     assert CharucoTarget.from_dict(t.as_dict()) == t
-    with pytest.raises(AuscultError, match="unknown keys"):
+    with pytest.raises(AuscultError, match=r"unknown key\(s\) \['colour'\]; allowed"):
         CharucoTarget.from_dict({**t.as_dict(), "colour": "red"})
 
 
