@@ -4,7 +4,7 @@
 (which may import only ``rig`` and ``formats``) reads it to know where to put the stethoscope.
 It lives in ``formats`` so every side shares one definition and one validating loader. The
 format is specified in ``docs/targets-format.md``; in short, schema ``auscult-targets``
-:data:`SCHEMA_VERSION`:
+(:data:`formats.documents.TARGETS`):
 
 * positions in ``base``, metres; every site a surface point with its outward unit ``normal``,
   the unit ``approach`` direction (travel of the stethoscope into the body), the radius
@@ -32,13 +32,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from formats.schema_version import check_schema_version
+from formats.documents import TARGETS
+from formats.session_folder import SESSION_FILE, TARGETS_FILE
 from formats.targets_model import (
     LANDMARK_NAMES,
     MAX_UNCERTAINTY_M,
-    SCHEMA,
-    SCHEMA_VERSION,
-    TARGETS_FILE,
     UNIT_TOLERANCE,
     LandmarkSummary,
     ReviewCode,
@@ -58,8 +56,6 @@ if TYPE_CHECKING:
 __all__ = [
     "LANDMARK_NAMES",
     "MAX_UNCERTAINTY_M",
-    "SCHEMA",
-    "SCHEMA_VERSION",
     "TARGETS_FILE",
     "LandmarkSummary",
     "ReviewCode",
@@ -93,8 +89,7 @@ def _reasons(rs: tuple[ReviewReason, ...]) -> list[dict[str, str]]:
 def targets_to_dict(doc: TargetsDocument) -> dict[str, object]:
     """The JSON document of ``doc`` (``docs/targets-format.md``)."""
     return {
-        "schema": SCHEMA,
-        "schema_version": list(SCHEMA_VERSION),
+        **TARGETS.header(),
         "frame": "base",
         "units": "m",
         "session_file": doc.session_file,
@@ -270,12 +265,7 @@ def _landmarks(raw: object, where: str) -> dict[str, LandmarkSummary]:
 
 
 def _check_header(doc: Mapping[str, Any], where: str) -> None:
-    schema = doc.get("schema")
-    if schema != SCHEMA:
-        raise TargetsError(f"{where} is not an {SCHEMA!r} document (schema = {schema!r})")
-    check_schema_version(
-        doc, supported=SCHEMA_VERSION, what="targets", where=where, error=TargetsError
-    )
+    TARGETS.check(doc, where=where, error=TargetsError)
     if doc.get("frame") != "base" or doc.get("units") != "m":
         raise TargetsError(
             f"{where}: positions must be in frame 'base' and units 'm', the file says "
@@ -350,7 +340,7 @@ def targets_from_dict(doc: object, *, where: str = "targets") -> TargetsDocument
         raise TargetsError(f"{where}.needs_review must be true or false")
     return TargetsDocument(
         session_sha256=sha,
-        session_file=_string(doc.get("session_file", "session.mcap"), f"{where}.session_file"),
+        session_file=_string(doc.get("session_file", SESSION_FILE), f"{where}.session_file"),
         session_id=_string(doc.get("session_id", ""), f"{where}.session_id"),
         sites=_sites(_get(doc, "sites", where), where),
         unplaced=_unplaced(doc.get("unplaced", []), where),

@@ -14,17 +14,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
 from formats.errors import AuscultError
+from formats.session_folder import SESSION_FILE
 
 if TYPE_CHECKING:
     import os
 
     from formats.geometry import Vector
 
-SCHEMA: Final = "auscult-targets"
-SCHEMA_VERSION: Final = (1, 0)
-"""(major, minor). Readers refuse a newer major; a newer minor only adds optional keys."""
-TARGETS_FILE: Final = "targets.json"
-"""Name of the document inside a session's ``processed/`` folder."""
 LANDMARK_NAMES: Final = ("nipple_left", "nipple_right", "navel")
 MAX_UNCERTAINTY_M: Final = 0.1
 UNIT_TOLERANCE: Final = 1e-3
@@ -199,7 +195,7 @@ class TargetsDocument:
     """
 
     session_sha256: str
-    session_file: str = "session.mcap"
+    session_file: str = SESSION_FILE
     session_id: str = ""
     sites: tuple[TargetSite, ...] = ()
     unplaced: tuple[UnplacedSite, ...] = ()

@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 
 from formats.errors import AuscultError
 from formats.progress import ProgressCallback, no_progress
+from formats.session_folder import PROCESSED_DIR, REGISTRATION_FILE, SESSION_FILE
 from processing.errors import ProcessingError
 from processing.landing.stage import (
     LandingOptions,
@@ -40,9 +41,9 @@ from processing.landing.stage import (
     summary_row,
 )
 from processing.registration.params import Mode
-from processing.registration.record import PROCESSED_DIR, REGISTRATION_FILE, read_registration
+from processing.registration.record import read_registration
 from processing.registration.stage import CalibrationOverride, register_session
-from processing.session_views import SESSION_FILE, load_scan_session, session_file
+from processing.session_views import load_scan_session, session_file
 
 if TYPE_CHECKING:
     import os

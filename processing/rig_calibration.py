@@ -26,8 +26,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formats.geometry import matrix_to_pose_vector
+from formats.session_folder import HAND_EYE_FILE
 from processing.errors import ProcessingError
-from processing.hand_eye_record import HAND_EYE_FILE, hand_eye_document
+from processing.hand_eye_record import hand_eye_document
 from processing.registration.stage import processed_dir
 from processing.staged_files import StagedFiles
 

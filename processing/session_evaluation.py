@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import open3d as o3d
 
-from formats.targets import TARGETS_FILE, TargetsError, load_targets
+from formats.session_folder import EVALUATION_FILE, TARGETS_FILE
+from formats.targets import TargetsError, load_targets
 from processing.errors import ProcessingError
 from processing.evaluation import (
-    EVALUATION_FILE,
     PAPER_TARGETS,
     RegistrationEvaluation,
     Truth,

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from formats.session_folder import SessionFolder
 from replay.approval import DEFAULT_MAX_AGE_S, VerifiedApproval, verify_approval
 from replay.config import ReplayConfig
 from replay.errors import ApprovalError
@@ -23,8 +24,6 @@ if TYPE_CHECKING:
 
     from replay.sites import SiteTarget
     from rig.config import RigConfig
-
-SURFACE_FILE = "processed/surface.ply"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,5 +70,5 @@ def prepare(session_dir: Path, rig: RigConfig, options: ReplayOptions) -> Prepar
         )
     sites = tuple((verified.targets.site(n), approved[n]) for n in names)
     return PreparedReplay(
-        approval=verified, sites=sites, surface=load_surface(session_dir / SURFACE_FILE)
+        approval=verified, sites=sites, surface=load_surface(SessionFolder(session_dir).surface)
     )

@@ -17,8 +17,8 @@ import numpy as np
 from formats.events import EventKind
 from formats.metadata import ClockAnchor, SessionInfo, SessionKind
 from formats.reader import SessionReader
+from formats.session_folder import APPROVAL_FILE, SESSION_FILE, replay_number
 from formats.version import software_version
-from replay.approval import SESSION_FILE
 from replay.executor import Executor
 from replay.force_loop import SpringForceLoop
 from replay.log import ReplayLog
@@ -70,7 +70,7 @@ def _session_record(
     base_id = source.session_id if source is not None else (approval.session_id or "session")
 
     def make(path: Path) -> SessionInfo:
-        n = path.stem.rsplit("-", 1)[-1]
+        n = replay_number(path)
         return SessionInfo(
             session_id=f"{base_id}-replay-{n}",
             subject_id=subject,
@@ -81,7 +81,7 @@ def _session_record(
             derived_from={
                 SESSION_FILE: approval.session.sha256,
                 approval.targets.path: approval.targets.sha256,
-                "approval.json": prepared.approval.sha256,
+                APPROVAL_FILE: prepared.approval.sha256,
             },
             notes=f"approved by {approval.clinician}",
         )

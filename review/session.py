@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formats.errors import AuscultError
+from formats.session_folder import APPROVAL_FILE, SessionFolder
 from formats.sitemap import BodyFrame
 from replay.approval import Decision, read_approval, verify_approval
 from replay.keys import demo_key_id, load_trusted_keys
@@ -28,7 +29,7 @@ from replay.surface import Surface
 from review.approach import approach_plan
 from review.decision import DecisionResult, PageStamp, decide
 from review.errors import EditRefusedError, ReviewError
-from review.inputs import APPROVAL_FILE, inside_session, load_review_inputs
+from review.inputs import inside_session, load_review_inputs
 from review.page_data import page_json, surface_json
 from review.plan import ReviewPlan
 from review.quality import registration_quality, stream_health
@@ -310,7 +311,7 @@ class ReviewSession:
                 self._replay_surface = Surface(
                     self.inputs.surface_points,
                     self.inputs.surface_normals,
-                    source=str(self.inputs.session_dir / "processed" / "surface.ply"),
+                    source=str(SessionFolder(self.inputs.session_dir).surface),
                 )
             self._approach = approach_plan(
                 self.plan, self._replay_surface, self.settings.rig, self.settings.replay_config

@@ -8,7 +8,6 @@ out. Stages run in the order of :data:`STAGES`; ``--stage NAME`` runs one. The l
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path  # noqa: TC003 - typer reads the annotations at run time
 from typing import TYPE_CHECKING, Annotated
@@ -23,8 +22,10 @@ from auscult.commands.process_landing import (
     run_folder,
     run_landing_stage,
 )
+from formats.config import load_toml
 from formats.console import console, err_console, lazy_progress_bar
 from formats.errors import AuscultError
+from formats.session_folder import SessionFolder
 from formats.version import software_version
 from processing.errors import ProcessingError
 from processing.landmarks.detector_kind import Detector
@@ -59,10 +60,9 @@ def rig_calibration(rig: Path) -> CalibrationOverride:
     from processing.registration.stage import CalibrationOverride
     from rig.config import calibration_from_toml
 
-    try:
-        doc = tomllib.loads(rig.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ProcessingError(f"cannot read the rig config {rig}: {err}") from err
+    doc = load_toml(
+        rig, what="rig config", hint="start from examples/rig.toml", error=ProcessingError
+    )
     if "calibration" not in doc:
         raise ProcessingError(
             f"{rig} has no [calibration] table; add one (see examples/rig.toml) or run "
@@ -81,7 +81,7 @@ def _fmt(x: float, digits: int = 2) -> str:
 
 def print_registration(result: RegistrationResult, out_dir: Path) -> None:
     """The per-view and per-edge tables, warnings and written files."""
-    from processing.registration.record import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
+    from formats.session_folder import MESH_FILE, REGISTRATION_FILE, SURFACE_FILE
 
     views = Table(title=f"registration ({result.mode})", title_justify="left")
     for col in ("view", "label", "frames", "points", "vs robot @body mm", "@camera mm", "deg"):
@@ -217,7 +217,7 @@ def process_command(  # noqa: PLR0917 - typer options
             force=force,
             software_version=software_version(),
         )
-        if session.is_dir() and not (session / "session.mcap").is_file():
+        if session.is_dir() and not SessionFolder(session).session_file.is_file():
             run_folder(session, full, jobs=jobs)
         else:
             run_all(session, full, print_registration)

@@ -14,6 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from formats.console import console, err_console, progress_bar
+from formats.session_folder import SessionFolder
 from formats.version import software_version
 from processing.errors import ProcessingError
 
@@ -122,7 +123,7 @@ def run_all(
     with progress_bar("processing") as bar:
         outcome = process_session(session, options, progress=bar)
     if outcome.registration is not None:
-        print_registration(outcome.registration, outcome.session / "processed")
+        print_registration(outcome.registration, SessionFolder(outcome.session).processed)
     if outcome.landing is not None:
         print_landing(outcome.landing)
     if outcome.registered:

@@ -18,6 +18,7 @@ from rich.table import Table
 
 from formats.console import console, err_console, progress_bar
 from formats.errors import FormatError
+from formats.session_folder import SessionFolder
 from replay.errors import ApprovalError, ReplayError
 
 if TYPE_CHECKING:
@@ -108,7 +109,7 @@ def show_plan(session: Path, rig: RigConfig, options: ReplayOptions, plot: Path)
     An unapproved session is planned at 5 N per site.
     """
     from replay.plan_figure import plan_figure
-    from replay.prepare import SURFACE_FILE, PreparedReplay, prepare
+    from replay.prepare import PreparedReplay, prepare
     from replay.run import make_plan
     from replay.sites import load_targets
     from replay.surface import load_surface
@@ -118,11 +119,11 @@ def show_plan(session: Path, rig: RigConfig, options: ReplayOptions, plot: Path)
         prepared = prepare(session, rig, options)
     except ApprovalError as err:
         err_console.print(f"[yellow]not approved:[/] {err}\nplanning every site at 5 N instead")
-        targets = load_targets(session / "processed" / "targets.json")
+        targets = load_targets(SessionFolder(session).targets)
         prepared = PreparedReplay(
             approval=None,  # type: ignore[arg-type]  # only the sites and surface are used
             sites=tuple((s, 5.0) for s in targets.sites),
-            surface=load_surface(session / SURFACE_FILE),
+            surface=load_surface(SessionFolder(session).surface),
         )
     plan = make_plan(prepared, rig, options.config, HOME_Q_REFERENCE)
     console.print(_plan_table(plan))
@@ -221,7 +222,7 @@ def replay_command(  # noqa: PLR0917 - typer options
     template = None if rig == SIM else RigConfig.load(Path(rig))
     if plan_only:
         rig_config = template or RigConfig(ur=UrConfig(host="127.0.0.1"))
-        show_plan(session, rig_config, options, plot or session / "replay-plan.png")
+        show_plan(session, rig_config, options, plot or SessionFolder(session).replay_plan)
         return
     with ExitStack() as stack:
         if virtual:

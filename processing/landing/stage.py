@@ -32,8 +32,15 @@ import numpy as np
 import open3d as o3d
 
 from formats.progress import ProgressCallback, no_progress
-from formats.targets import (
+from formats.session_folder import (
+    LANDMARKS_FILE,
+    PROCESSED_DIR,
+    REGISTRATION_FILE,
+    SESSION_FILE,
+    SURFACE_FILE,
     TARGETS_FILE,
+)
+from formats.targets import (
     ReviewCode,
     ReviewReason,
     TargetsDocument,
@@ -50,15 +57,12 @@ from processing.landmarks.detector_kind import Detector
 from processing.landmarks.model import LandmarkView
 from processing.overlays import draw_overlay, overlay_name, write_png
 from processing.registration.record import (
-    PROCESSED_DIR,
-    REGISTRATION_FILE,
-    SURFACE_FILE,
     RegistrationRecord,
     read_registration,
 )
 from processing.session_views import ScanSession, load_scan_session, session_file
 from processing.staged_files import StagedFiles
-from processing.targets import LANDMARKS_FILE, build_targets, landmarks_document
+from processing.targets import build_targets, landmarks_document
 from processing.uncertainty import UncertaintyParams
 
 if TYPE_CHECKING:
@@ -182,7 +186,7 @@ def landmark_views(session: ScanSession, record: RegistrationRecord) -> list[Lan
 
 def _inputs(session_sha: str, out_dir: Path, options: LandingOptions) -> dict[str, dict[str, str]]:
     return {
-        "session": {"file": "session.mcap", "sha256": session_sha},
+        "session": {"file": SESSION_FILE, "sha256": session_sha},
         "registration": {
             "file": f"{PROCESSED_DIR}/{REGISTRATION_FILE}",
             "sha256": sha256_file(out_dir / REGISTRATION_FILE),

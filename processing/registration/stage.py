@@ -17,15 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 from formats.geometry import check_transform
 from formats.progress import ProgressCallback, no_progress
+from formats.session_folder import MESH_FILE, PROCESSED_DIR, REGISTRATION_FILE, SURFACE_FILE
 from processing.errors import ProcessingError
 from processing.registration.params import Mode, RegistrationParams
-from processing.registration.record import (
-    MESH_FILE,
-    PROCESSED_DIR,
-    REGISTRATION_FILE,
-    SURFACE_FILE,
-    registration_document,
-)
+from processing.registration.record import registration_document
 from processing.registration.register import RegistrationResult, register_views
 from processing.registration.surface import (
     merge_surface,

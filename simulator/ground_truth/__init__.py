@@ -7,8 +7,6 @@ a simulated session; ``load_ground_truth`` reads and validates them.
 """
 
 from simulator.ground_truth.files import (
-    GROUND_TRUTH_FILE,
-    SURFACE_FILE,
     distance_to_surface_m,
     load_ground_truth,
     load_true_surface,
@@ -22,17 +20,11 @@ from simulator.ground_truth.model import (
     compute_ground_truth,
 )
 from simulator.ground_truth.schema import (
-    SCHEMA_NAME,
-    SCHEMA_VERSION,
     ground_truth_from_dict,
     ground_truth_to_dict,
 )
 
 __all__ = [
-    "GROUND_TRUTH_FILE",
-    "SCHEMA_NAME",
-    "SCHEMA_VERSION",
-    "SURFACE_FILE",
     "GroundTruth",
     "GroundTruthError",
     "SurfaceRef",

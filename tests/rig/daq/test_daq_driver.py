@@ -53,7 +53,9 @@ def test_config_from_toml_and_validation() -> None:
         DaqConfig(backend="nidaq")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="'sim' must be 'virtual' or 'dwfpy'"):
         DaqConfig.from_toml({"backend": "sim"})  # the simulator's backend has one name
-    with pytest.raises(ConfigError, match="unknown daq config keys"):
+    with pytest.raises(
+        ConfigError, match=r"\[daq\] has unknown key\(s\) \['rate'\]; allowed: \[.*'sample_rate_hz'"
+    ):
         DaqConfig.from_toml({"rate": 1})
     with pytest.raises(ConfigError, match="zero_compression"):
         DaqConfig(zero_compression_distance_mm=10.0)

@@ -162,7 +162,10 @@ def test_config_from_toml() -> None:
         StethoscopeConfig(backend="alsa")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="'sim' must be 'sounddevice' or 'virtual'"):
         StethoscopeConfig.from_toml({"backend": "sim"})  # the simulator's backend has one name
-    with pytest.raises(ConfigError, match="unknown stethoscope"):
+    with pytest.raises(
+        ConfigError,
+        match=r"\[stethoscope\] has unknown key\(s\) \['rate'\]; allowed: \[.*'sample_rate_hz'",
+    ):
         StethoscopeConfig.from_toml({"rate": 8000})
 
 
