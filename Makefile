@@ -41,4 +41,4 @@ lint: setup
 	$(VENV)/bin/lint-imports
 
 clean:
-	rm -rf $(VENV) $(JSDIR)/node_modules .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(JSDIR)/node_modules .pytest_cache .mypy_cache .ruff_cache .import_linter_cache
