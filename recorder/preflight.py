@@ -122,8 +122,7 @@ def _camera_checks(devices: RigDevices, rig: RigConfig, failures: list[str]) -> 
 def _sensor_checks(devices: RigDevices, failures: list[str]) -> None:
     ft = devices.netft
     try:
-        ft.start_streaming()
-        sample = ft.wait_for_sample(2.0)
+        sample = ft.wait_for_sample(2.0, after_seq=ft.start_streaming())
         if sample.status:
             failures.append(
                 f"F/T sensor: status word 0x{sample.status:08x} (bit 31 error, 30 F/T out of "

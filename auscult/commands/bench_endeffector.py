@@ -74,11 +74,10 @@ class ServoFigures:
 def measure_netft(config: NetFTConfig, duration_s: float, warmup_s: float = 0.5) -> NetFTFigures:
     """Stream from the sensor at ``config`` for ``duration_s`` and count what arrives."""
     with NetFTDriver(config) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(2.0)
+        ft.wait_for_sample(2.0, after_seq=ft.start_streaming())
         time.sleep(warmup_s)
-        ft.start_streaming()  # restart: counters from zero, after the warm-up
-        ft.wait_for_sample(2.0)
+        # Restart: counters from zero, after the warm-up.
+        ft.wait_for_sample(2.0, after_seq=ft.start_streaming())
         t0 = time.monotonic()
         stamps: list[int] = []
         while time.monotonic() - t0 < duration_s:

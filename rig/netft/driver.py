@@ -3,8 +3,7 @@
 Usage::
 
     with NetFTDriver(NetFTConfig(host="192.168.1.1")) as ft:
-        ft.start_streaming()
-        sample = ft.wait_for_sample(timeout_s=1.0)
+        sample = ft.wait_for_sample(timeout_s=1.0, after_seq=ft.start_streaming())
         print(sample.wrench, ft.health().lost)
 
 A receive thread decodes every datagram, converts counts to N and N·m with the counts-per-unit
@@ -124,6 +123,7 @@ class NetFTDriver:
         self._n_per_count = 0.0
         self._nm_per_count = 0.0
         self._streaming = False
+        self._sequence = 0
         self._reset_counters()
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -199,8 +199,12 @@ class NetFTDriver:
 
     # -- commands -------------------------------------------------------------------------------
 
-    def start_streaming(self, sample_count: int = 0) -> None:
-        """Ask for records (0 = until :meth:`stop_streaming`), resetting the gap accounting."""
+    def start_streaming(self, sample_count: int = 0) -> int:
+        """Ask for records (0 = until :meth:`stop_streaming`), resetting the gap accounting.
+
+        Returns the :meth:`sequence` at the restart: ``wait_for_sample(t, after_seq=...)`` with
+        it returns the first sample of the new stream, however soon it arrives.
+        """
         command = (
             Command.START_BUFFERED if self.config.mode == "buffered" else Command.START_REALTIME
         )
@@ -209,7 +213,9 @@ class NetFTDriver:
             self._restart_pending = True
             self._restart_ns = self._clock()
             self._streaming = True
+            restarted_at = self._sequence
         self._send(Request(command, sample_count))
+        return restarted_at
 
     def stop_streaming(self) -> None:
         """Ask the sensor to stop sending."""
@@ -239,12 +245,25 @@ class NetFTDriver:
         with self._lock:
             return self._latest
 
-    def wait_for_sample(self, timeout_s: float) -> NetFTSample:
-        """The next sample to arrive after this call; :class:`DeviceTimeoutError` if none does."""
+    def sequence(self) -> int:
+        """Samples delivered since :meth:`connect` (never reset); the ``after_seq`` of a wait.
+
+        Read it *before* triggering what should produce a sample (a start request, a sensor
+        sending), then :meth:`wait_for_sample` returns as soon as one has arrived, even if the
+        receive thread handled it before the wait began.
+        """
+        with self._lock:
+            return self._sequence
+
+    def wait_for_sample(self, timeout_s: float, *, after_seq: int) -> NetFTSample:
+        """The latest sample once more than ``after_seq`` were delivered (see :meth:`sequence`).
+
+        Returns at once when one already arrived since ``after_seq``; raises
+        :class:`DeviceTimeoutError` if none arrives within ``timeout_s``.
+        """
         deadline = time.monotonic() + timeout_s
         with self._arrived:
-            before = self._received
-            while self._received == before:
+            while self._sequence <= after_seq:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise DeviceTimeoutError(
@@ -418,6 +437,7 @@ class NetFTDriver:
         self._queue.append(sample)
         self._arrivals.append(now)
         self._received += 1
+        self._sequence += 1
         self._last_receive_ns = now
 
     # -- calibration ----------------------------------------------------------------------------

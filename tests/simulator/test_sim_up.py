@@ -92,8 +92,7 @@ def test_every_device_answers_its_real_client(
         np.testing.assert_allclose(robot.joints(), HOME_Q, atol=1e-6)
     with NetFTDriver(cfg.netft) as ft:
         assert ft.calibration.counts_per_force == 1_000_000.0  # from the HTTP page
-        ft.start_streaming()
-        sample = ft.wait_for_sample(2.0)
+        sample = ft.wait_for_sample(2.0, after_seq=ft.start_streaming())
         # Nothing touches the stethoscope: the F/T reads the payload's weight (0.35 kg) along
         # +z with the tool pointing down, plus bias drift (0.1 N sd) and noise.
         assert sample.wrench[2] == pytest.approx(0.35 * 9.80665, abs=0.5)

@@ -51,8 +51,7 @@ def test_netft_dropout_and_spike(
     virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig
 ) -> None:
     with NetFTDriver(virtual_rig_config.netft) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         time.sleep(0.2)
         virtual_rig.side.call("netft_dropout", duration_s=0.3)
         wait_until(lambda: ft.is_stale(0.1), 1.0, "a stale F/T during the dropout")
@@ -136,8 +135,7 @@ def test_daq_dropout_and_a_stuck_signal(
 
 def test_netft_stall(virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig) -> None:
     with NetFTDriver(virtual_rig_config.netft) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         virtual_rig.side.call("netft_stall", duration_s=0.2)
         time.sleep(0.4)
         health = ft.health()

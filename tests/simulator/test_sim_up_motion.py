@@ -110,9 +110,9 @@ def test_pressing_the_stethoscope_shows_one_force_on_ft_spring_and_robot(
         DistanceSensor(cfg.daq) as distance,
         Stethoscope(cfg.stethoscope) as stethoscope,
     ):
-        ft.start_streaming()
+        streaming = ft.start_streaming()
         rig_robot.move_j_and_wait(joints_for(above), speed=1.0)
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=streaming)
         ft.bias()  # takes the payload's weight out, as on the real rig before contact
         time.sleep(0.1)
         lifted = stethoscope.record(2.0)  # noise alone scores up to ~4 dB on 0.5 s clips

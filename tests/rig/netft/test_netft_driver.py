@@ -11,6 +11,7 @@ from rig.errors import DeviceTimeoutError
 from rig.netft.config import NetFTConfig
 from rig.netft.driver import NetFTDriver
 from rig.netft.protocol import Command, Record, decode_request, encode_record, encode_records
+from virtual_rig import wait_until
 
 
 class FakeSensor:
@@ -65,11 +66,14 @@ def pair() -> Iterator[tuple[FakeSensor, NetFTDriver]]:
     sensor.sock.close()
 
 
-def settle(driver: NetFTDriver, received: int) -> None:
-    deadline = time.monotonic() + 2.0
-    while driver.health().received < received and time.monotonic() < deadline:
-        time.sleep(0.002)
-    time.sleep(0.02)
+def settle(driver: NetFTDriver, handled: int) -> None:
+    """Wait until the receive thread has accounted for ``handled`` records or bad datagrams."""
+
+    def accounted() -> int:
+        h = driver.health()
+        return h.received + h.duplicated + h.out_of_order + h.stale_discarded + h.malformed
+
+    wait_until(lambda: accounted() >= handled, 2.0, f"{handled} records accounted for")
 
 
 def test_gaps_duplicates_reordering_and_stalls_are_counted(
@@ -77,7 +81,7 @@ def test_gaps_duplicates_reordering_and_stalls_are_counted(
 ) -> None:
     sensor, driver = pair
     sensor.send(rec(1, 7), rec(2, 14), rec(2, 14), rec(4, 28), rec(3, 21), rec(5, 28), rec(6, 20))
-    settle(driver, 5)
+    settle(driver, 7)
     health = driver.health()
     assert health.received == 5  # 1, 2, 4, 5, 6
     assert health.duplicated == 1
@@ -105,7 +109,7 @@ def test_malformed_datagrams_are_counted_not_delivered(
     sensor.send_raw(bytes(20))
     sensor.send_raw(encode_record(rec(1, 7)) + bytes(5))
     sensor.send(rec(1, 7))
-    settle(driver, 1)
+    settle(driver, 3)
     health = driver.health()
     assert health.malformed == 2
     assert health.received == 1
@@ -143,7 +147,7 @@ def test_records_of_the_previous_stream_are_discarded_after_restart(
     driver.start_streaming()
     sensor.expect(Command.START_REALTIME)
     sensor.send(rec(3, 21), rec(4, 28), rec(1, 35), rec(2, 42))
-    settle(driver, 2)
+    settle(driver, 4)
     health = driver.health()
     assert health.stale_discarded == 2
     assert health.lost == 0
@@ -154,10 +158,14 @@ def test_staleness_and_timeouts(pair: tuple[FakeSensor, NetFTDriver]) -> None:
     sensor, driver = pair
     assert driver.age_s() is None
     assert driver.is_stale()
+    seen = driver.sequence()
     with pytest.raises(DeviceTimeoutError, match="no F/T record"):
-        driver.wait_for_sample(0.05)
+        driver.wait_for_sample(0.05, after_seq=seen)
     sensor.send(rec(1, 7))
-    driver.wait_for_sample(1.0)
+    settle(driver, 1)  # the receive thread handled the record before the wait begins
+    assert driver.wait_for_sample(1.0, after_seq=seen).rdt_sequence == 1
+    with pytest.raises(DeviceTimeoutError, match="no F/T record"):
+        driver.wait_for_sample(0.05, after_seq=driver.sequence())
     assert not driver.is_stale(max_age_s=0.5)
     time.sleep(0.06)
     assert driver.is_stale(max_age_s=0.05)

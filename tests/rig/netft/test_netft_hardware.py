@@ -17,8 +17,7 @@ def test_real_sensor_streams_with_its_own_calibration() -> None:
     )
     with NetFTDriver(config) as ft:
         assert ft.calibration.counts_per_force > 0
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         time.sleep(1.0)
         health = ft.health()
     assert health.received > 500

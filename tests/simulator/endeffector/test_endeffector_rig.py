@@ -91,8 +91,7 @@ def test_every_device_reports_the_same_contact_force(ticking: Ticking) -> None:
     daq = DaqConfig(backend="sim", host=str(ends["daq"]["host"]), port=int(ends["daq"]["port"]))
     servo_cfg = MightyZapConfig(port=str(ends["servo"]["port"]))
     with NetFTDriver(netft) as ft, DistanceSensor(daq) as distance, MightyZap(servo_cfg) as servo:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         time.sleep(0.25)
         expected = 0.005 * K_EQ  # 3.46 N
         state = ticking.rig.physics.state

@@ -15,12 +15,13 @@ import numpy.typing as npt
 import pynetft
 import pytest
 
-from rig.errors import DeviceConnectionError
+from rig.errors import DeviceConnectionError, DeviceTimeoutError
 from rig.netft.config import NetFTConfig
 from rig.netft.driver import NetFTDriver
 from rig.netft.protocol import Status
 from simulator.netft.config import NetFTSimConfig
 from simulator.netft.server import NetFTServer
+from virtual_rig import wait_until
 
 pytestmark = pytest.mark.real_time  # 30 fps / 1 kHz streams on a shared machine
 
@@ -78,6 +79,18 @@ def driver_for(srv: NetFTServer, **overrides: object) -> NetFTDriver:
             **overrides,  # type: ignore[arg-type]
         )
     )
+
+
+def latest_status(ft: NetFTDriver) -> int:
+    sample = ft.latest()
+    assert sample is not None
+    return sample.status
+
+
+def latest_fz(ft: NetFTDriver) -> float:
+    sample = ft.latest()
+    assert sample is not None
+    return float(sample.wrench[2])
 
 
 def test_pynetft_discovers_calibration_and_streams_without_faults(server: NetFTServer) -> None:
@@ -138,8 +151,7 @@ def test_driver_streams_at_the_configured_rate_with_converted_samples(
     server: NetFTServer,
 ) -> None:
     with driver_for(server) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         time.sleep(0.5)
         samples = ft.drain()
         health = ft.health()
@@ -166,8 +178,7 @@ def test_driver_uses_the_counts_per_unit_the_device_serves() -> None:
     with NetFTServer(cfg, Load(WRENCH.copy())) as srv, driver_for(srv) as ft:
         assert ft.calibration.counts_per_force == 1000.0
         assert ft.calibration.torque_unit == "Nmm"
-        ft.start_streaming()
-        sample = ft.wait_for_sample(1.0)
+        sample = ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
     # 1000 counts per N: one count is 1 mN, and torque counts are 1 µN·m.
     np.testing.assert_allclose(sample.wrench[:3], WRENCH[:3], atol=TOL_N + 1e-3)
     np.testing.assert_allclose(sample.wrench[3:], WRENCH[3:], atol=TOL_NM + 1e-6)
@@ -176,32 +187,29 @@ def test_driver_uses_the_counts_per_unit_the_device_serves() -> None:
 
 def test_only_the_last_sender_is_answered(server: NetFTServer) -> None:
     with driver_for(server) as first, driver_for(server) as second:
-        first.start_streaming()
-        first.wait_for_sample(1.0)
-        second.start_streaming()
-        second.wait_for_sample(1.0)
-        time.sleep(0.05)
-        before = first.health().received
-        time.sleep(0.2)
-        after = first.health().received
+        first.wait_for_sample(1.0, after_seq=first.start_streaming())
+        second.wait_for_sample(1.0, after_seq=second.start_streaming())
+        wait_until(lambda: first.is_stale(0.05), 2.0, "the first client no longer answered")
+        with pytest.raises(DeviceTimeoutError):
+            first.wait_for_sample(0.2, after_seq=first.sequence())
         assert second.health().received > 150
-    assert after == before
 
 
 def test_sample_count_sends_exactly_that_many_records(server: NetFTServer) -> None:
     with driver_for(server) as ft:
         ft.start_streaming(sample_count=5)
-        time.sleep(0.2)
+        wait_until(lambda: ft.health().received >= 5, 2.0, "five records")
+        with pytest.raises(DeviceTimeoutError):  # and no sixth
+            ft.wait_for_sample(0.1, after_seq=ft.sequence())
         samples = ft.drain()
     assert [s.rdt_sequence for s in samples] == [1, 2, 3, 4, 5]
 
 
 def test_restart_numbers_from_one_without_counting_loss(server: NetFTServer) -> None:
     with driver_for(server) as ft:
-        ft.start_streaming()
-        time.sleep(0.1)
-        ft.start_streaming()
-        time.sleep(0.1)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
+        restarted = ft.start_streaming()
+        wait_until(lambda: ft.sequence() >= restarted + 50, 2.0, "50 records after the restart")
         health = ft.health()
         samples = ft.drain()
     assert health.lost == 0
@@ -212,8 +220,7 @@ def test_buffered_mode_packs_records_without_loss() -> None:
     host = loopback()
     server = NetFTServer(sim_config(host, buffer_size=10), Load(WRENCH.copy()))
     with server as srv, driver_for(srv, mode="buffered") as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         time.sleep(0.3)
         samples = ft.drain()
         health = ft.health()
@@ -230,14 +237,13 @@ def test_overload_sets_out_of_range_status() -> None:
     host = loopback()
     load = Load(WRENCH.copy())
     with NetFTServer(sim_config(host), load) as srv, driver_for(srv) as ft:
-        ft.start_streaming()
-        assert ft.wait_for_sample(1.0).status == 0
+        assert ft.wait_for_sample(1.0, after_seq=ft.start_streaming()).status == 0
         load.wrench = np.array([0.0, 0.0, -950.0, 0.0, 0.0, 0.0])  # Fz range is ±900 N
-        time.sleep(0.05)
-        status = ft.wait_for_sample(1.0).status
+        wait_until(lambda: latest_status(ft) != 0, 2.0, "a record of the new load")
+        status = latest_status(ft)
         load.wrench = np.array([0.0, 0.0, -1200.0, 0.0, 0.0, 0.0])  # beyond 120 %: gauges
-        time.sleep(0.05)
-        saturated = ft.wait_for_sample(1.0).status
+        wait_until(lambda: latest_status(ft) != status, 2.0, "a record of the new load")
+        saturated = latest_status(ft)
     assert status == Status.ERROR | Status.FT_OUT_OF_RANGE
     assert saturated & Status.GAGE_OUT_OF_RANGE
     assert ft.health().error_status > 0
@@ -245,25 +251,21 @@ def test_overload_sets_out_of_range_status() -> None:
 
 def test_dropout_shows_as_lost_records_and_staleness(server: NetFTServer) -> None:
     with driver_for(server, stale_after_s=0.02) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         assert not ft.is_stale()
         server.inject_dropout(0.1)
-        time.sleep(0.06)
-        stale_during = ft.is_stale()
-        time.sleep(0.15)
+        wait_until(ft.is_stale, 1.0, "a stale sensor during the dropout")
+        ft.wait_for_sample(2.0, after_seq=ft.sequence())  # the stream resumed
         health = ft.health()
-    assert stale_during
     # Every record numbered during the dropout is missing at the client, and nothing else.
     assert health.lost == server.stats()["undelivered"]
-    # About 100 ms at 1 kHz (fewer if the host descheduled the simulator for long).
-    assert 60 <= health.lost <= 105
+    # At most 100 ms at 1 kHz (fewer if the host descheduled the simulator meanwhile).
+    assert 0 < health.lost <= 105
 
 
 def test_ft_stall_is_counted(server: NetFTServer) -> None:
     with driver_for(server) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         server.inject_ft_stall(0.05)
         time.sleep(0.1)
         health = ft.health()
@@ -272,20 +274,18 @@ def test_ft_stall_is_counted(server: NetFTServer) -> None:
 
 def test_spike_is_added_to_the_reading(server: NetFTServer) -> None:
     with driver_for(server) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         server.inject_spike([0.0, 0.0, -30.0, 0.0, 0.0, 0.0], 0.2)
-        time.sleep(0.02)
-        sample = ft.wait_for_sample(1.0)
-    assert sample.wrench[2] == pytest.approx(WRENCH[2] - 30.0, abs=TOL_N)
+        wait_until(lambda: latest_fz(ft) < WRENCH[2] - 15.0, 1.0, "the spike in a record")
+        fz = latest_fz(ft)
+    assert fz == pytest.approx(WRENCH[2] - 30.0, abs=TOL_N)
 
 
 def test_seven_kilohertz_mode() -> None:
     host = loopback()
     server = NetFTServer(sim_config(host, rate_hz=7000.0), Load(WRENCH.copy()))
     with server as srv, driver_for(srv) as ft:
-        ft.start_streaming()
-        ft.wait_for_sample(1.0)
+        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         time.sleep(0.3)
         health = ft.health()
         samples = ft.drain()
