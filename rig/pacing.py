@@ -120,3 +120,17 @@ class RateLoop:
             period_max_s=float(periods.max()),
             overruns=self._overruns,
         )
+
+
+def measure_pacing_baseline(duration_s: float) -> LoopStats:
+    """A bare 500 Hz :class:`RateLoop` in this process: what the machine allows right now.
+
+    On a loaded (or virtual) machine even an empty loop wakes late. The benchmarks print it next
+    to their figures (figures near it point at the machine, not the code), and the tests scale
+    their timing bounds by it (``tests/machine_baseline.py``).
+    """
+    loop = RateLoop(500.0, name="baseline")
+    end = time.perf_counter() + duration_s
+    while time.perf_counter() < end:
+        loop.sleep()
+    return loop.stats()

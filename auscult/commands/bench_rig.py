@@ -33,7 +33,7 @@ from rich.table import Table
 from auscult.commands.bench_endeffector import ProcessCpu
 from auscult.console import console
 from formats.errors import AuscultError
-from rig.pacing import LoopStats, RateLoop
+from rig.pacing import measure_pacing_baseline
 from rig.ur.connection import load_sdk
 
 if TYPE_CHECKING:
@@ -73,19 +73,6 @@ class BenchSection:
     name: str
     measure: Callable[[RigTarget, float], dict[str, float]]
     rows: Callable[[dict[str, float]], list[Row]]
-
-
-def measure_pacing_baseline(duration_s: float) -> LoopStats:
-    """A bare 500 Hz :class:`RateLoop` in this process: what the machine allows right now.
-
-    On a loaded (or virtual) machine even an empty loop wakes late; RTDE figures worse than
-    this baseline point at the link, figures near it at the machine.
-    """
-    loop = RateLoop(500.0, name="baseline")
-    end = time.perf_counter() + duration_s
-    while time.perf_counter() < end:
-        loop.sleep()
-    return loop.stats()
 
 
 def measure_rtde(target: RigTarget, duration_s: float) -> dict[str, float]:
