@@ -136,6 +136,7 @@ class WriterLoop(threading.Thread):
         self._netft_lost = 0
         self._netft_queue_dropped = 0
         self._audio_missed = 0
+        self._dropped_reported: dict[str, int] = {}
         self._start_mono = time.monotonic_ns()
         self._last_stamp: dict[str, int] = {}
         self.flushes = 0
@@ -191,6 +192,7 @@ class WriterLoop(threading.Thread):
                 if not wrote:
                     time.sleep(_IDLE_S)
             self._health()
+            self._drain_events(everything=True)  # the last tick's drop events
         except BaseException as err:  # noqa: BLE001 - ends the recording with the reason
             self.failure = err
             self.request_stop(f"writer failed: {err}")
@@ -369,6 +371,7 @@ class WriterLoop(threading.Thread):
         for name, counter in self.inputs.counters.items():
             if not self.stop_event.is_set():  # once stopping, the producers end on purpose
                 self._check_loss(name, counter, now_mono, now)
+            self._report_drops(name, counter, now)
             status = counter.tick(now_mono)
             statuses.append(status)
             self.writer.write_health(
@@ -441,6 +444,37 @@ class WriterLoop(threading.Thread):
             )
             self.progress.note(f"{device} is back after {gap / 1e9:.2f} s")
             _log.warning("%s delivers again after %.2f s", device, gap / 1e9)
+
+    def _report_drops(self, name: str, counter: StreamCounter, now: int) -> None:
+        """A ``fault`` event (code ``dropped``) for what the recorder discarded since last time.
+
+        A drop is never silent, and the events add up to the final count.
+        """
+        new = counter.dropped - self._dropped_reported.get(name, 0)
+        if new <= 0:
+            return
+        self._dropped_reported[name] = counter.dropped
+        message = (
+            f"the recorder dropped {new} {name} sample(s) ({counter.dropped} in all): its queue "
+            "was full; the host is too busy for the recorder or its encoders"
+        )
+        self.emit(
+            Event(
+                stamp_ns=now,
+                log_time_ns=now,
+                kind=EventKind.FAULT,
+                source=str(counter.device),
+                detail={
+                    "message": message,
+                    "code": "dropped",
+                    "stream": TOPIC_OF[name],
+                    "dropped": new,
+                    "total": counter.dropped,
+                },
+            )
+        )
+        self.progress.note(f"{name}: {new} dropped by the recorder (queue full)")
+        _log.warning("%s", message)
 
     def _device_lost(self, name: str, device: Device, age_ns: int | None, now: int) -> None:
         policy = self.options.loss_policy[device]

@@ -20,7 +20,6 @@ everything).
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import resource
 import statistics
@@ -29,7 +28,7 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Final
+from typing import Annotated, Final
 
 import numpy as np
 import typer
@@ -42,15 +41,12 @@ from formats.reader import SessionReader
 from formats.topics import Topics
 from recorder import RecordOptions, RecordStatus, record_session
 from rig.config import RigConfig
-
-if TYPE_CHECKING:
-    from multiprocessing.connection import Connection
+from simulator.l515.looped_server import LoopedFrameServer
 
 TARGET_CPU_CORES: Final = 1.3
 TARGET_RATE_FRACTION: Final = 0.98
 WARM_UP_S: Final = 3.0
 """Status samples before this are left out of the CPU window (pipeline start-up)."""
-LOOPED_FRAMES: Final = 8
 _CAMERA_THREADS: Final = ("rec-encoder", "rec-camera", "l515-rx", "native")
 """Threads whose work scales with the frame rate (native: librealsense's, mostly)."""
 
@@ -58,76 +54,6 @@ _CAMERA_THREADS: Final = ("rec-encoder", "rec-camera", "l515-rx", "native")
 def register(bench: typer.Typer) -> None:
     """Add ``record`` to the ``bench`` group."""
     bench.command("record")(bench_record)
-
-
-# --------------------------------------------------------------------------- frame server
-
-
-def _frame_server_main(conn: Connection, serial: str, fps: int, seed: int) -> None:
-    """Child process: pre-render the phantom, serve it looped at ``fps`` until the pipe closes."""
-    from rig.scan_poses import camera_pose  # noqa: PLC0415 - child-only imports
-    from simulator.config import SimConfig  # noqa: PLC0415
-    from simulator.l515.live import LoopedFrames  # noqa: PLC0415
-    from simulator.l515.server import L515FrameServer, virtual_device_info  # noqa: PLC0415
-    from simulator.sample_session.scenario import build_scenario  # noqa: PLC0415
-
-    try:
-        world = build_scenario(SimConfig())
-        simulator = world.camera_simulator()
-        T = camera_pose(world.patient.placed.T_base_chest, offset_x_m=0.0, height_m=0.30)
-        clean = simulator.render(T, render_id=1)
-        breathing = world.patient.placed.breathing
-        frames = [
-            simulator.derive(clean, t_s=0.4 * k, breathing=breathing, frame_number=k + 1)
-            for k in range(LOOPED_FRAMES)
-        ]
-        del seed
-        server = L515FrameServer(
-            LoopedFrames(simulator.camera, frames),
-            endpoint="tcp://127.0.0.1:0",
-            fps=fps,
-            device=virtual_device_info(serial),
-        )
-        endpoint = server.start()
-    except (AuscultError, OSError) as err:
-        conn.send({"ok": False, "error": str(err)})
-        return
-    conn.send({"ok": True, "endpoint": endpoint, "pid": os.getpid()})
-    try:
-        while not conn.poll(0.5):
-            pass
-    except (EOFError, OSError):
-        pass
-    finally:
-        server.stop()
-
-
-class _FrameServer:
-    """The looped-frames server child (see the module docstring)."""
-
-    def __init__(self, serial: str, fps: int) -> None:
-        ctx = mp.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._process = ctx.Process(
-            target=_frame_server_main, args=(child, serial, fps, 0), daemon=True
-        )
-        self._process.start()
-        child.close()
-        if not self._conn.poll(300.0):
-            self.close()
-            raise AuscultError("the looped L515 frame server did not start within 300 s")
-        reply: dict[str, Any] = self._conn.recv()
-        if not reply.get("ok"):
-            self.close()
-            raise AuscultError(f"the looped L515 frame server failed: {reply.get('error')}")
-        self.endpoint = str(reply["endpoint"])
-        self.pid = int(reply["pid"])
-
-    def close(self) -> None:
-        self._conn.close()
-        self._process.join(timeout=10.0)
-        if self._process.is_alive():
-            self._process.terminate()
 
 
 # --------------------------------------------------------------------------- measuring
@@ -388,7 +314,7 @@ def bench_record(
     console.print("starting auscult sim up and the looped L515 frame server (about a minute)...")
     with VirtualRigProcess.start(config=config, workdir=workdir) as sim:
         rig = RigConfig.for_virtual_rig(sim.ready)
-        server = _FrameServer(sim.ready.camera.serial, rig.camera.fps)
+        server = LoopedFrameServer(sim.ready.camera.serial, rig.camera.fps)
         try:
             rig = replace(rig, camera=replace(rig.camera, endpoint=server.endpoint))
             sampler = _Sampler(

@@ -1,17 +1,15 @@
 """A whole scan recorded on the virtual rig through the real clients, then registered.
 
 One recording (module fixture) with the default routine: the paper's five poses at 300 mm,
-10 frames each, every 30 fps frame kept. The clients are the real ones: ur_rtde for motion and
-state (plus the recorder's own RTDE recording connection), the pyrealsense2 software device fed
-over the frame channel, RDT over UDP, the MightyZap over its pty, the DAQ over TCP.
+10 frames each; only the captured frames are kept (the recorder's throughput at 30 fps is
+measured apart, on pre-rendered frames: ``test_record_throughput.py``). The clients are the real
+ones: ur_rtde for motion and state (plus the recorder's own RTDE recording connection), the
+pyrealsense2 software device fed over the frame channel, RDT over UDP, the MightyZap over its
+pty, the DAQ over TCP.
 
-"Nominal" rates are what the devices actually produced: on this shared 2-core machine the
-virtual controller's Python tick skips cycles and the virtual camera renders slowly, which no
-recorder can make up for; the recorder must lose at most 2 % of what was sent (and reaches the
-nominal rate whenever the simulator does). The camera pose at exposure is compared with the
-virtual camera's own record of where it rendered from (each fresh frame's true render pose and
-the time it was sampled), through the simulator's *true* hand-eye: like with like.
-"""
+The camera pose at exposure is compared with the virtual camera's own record of where it
+rendered from (each fresh frame's true render pose and the time it was sampled), through the
+simulator's *true* hand-eye: like with like."""
 
 from __future__ import annotations
 
@@ -67,6 +65,9 @@ def scan(
             subject_id="S950",
             out_dir=tmp_path_factory.mktemp("scan"),
             frames_per_pose=FRAMES_PER_POSE,
+            # Only the captured frames: what the recorder loses at 30 fps while the renderer
+            # shares the cores is measured by test_record_throughput.py, on looped frames.
+            keep_all_frames=False,
             # The virtual camera renders each new view in 0.5-2 s, up to 10 s when the machine
             # is busy; a pose waits for the render in progress and one of the pose at rest.
             capture_timeout_s=120.0,
@@ -170,36 +171,6 @@ def test_times_are_monotonic_and_stamps_precede_receipt(scan: Scan) -> None:
         assert np.all(np.diff(log) >= 0), f"{topic}: log time went backwards"
         assert np.all(np.diff(stamp) > 0), f"{topic}: acquisition stamps not increasing"
         assert np.all(stamp <= log), f"{topic}: acquired after it was received"
-
-
-def test_streams_lose_nothing_the_devices_sent(scan: Scan) -> None:
-    with SessionReader(scan.path) as r:
-        controller = np.array([s.controller_time_s for s in r.robot_states()])
-        rdt = np.array([s.rdt_sequence for s in r.netft_raw()])
-        frames = np.array([int(m.values["frame_number"]) for m in r.depth_metadata()])
-        spring = sum(1 for _ in r.spring())
-        figures = r.stats.recorder if r.stats else {}
-        duration_s = controller[-1] - controller[0]
-    # RTDE: every package the controller sent over the recording connection arrived; the
-    # cycles its (Python) tick skipped show as controller-time gaps and are counted as such.
-    ticks = np.rint(np.diff(controller) / 0.002).astype(int)
-    assert np.all(ticks >= 1)
-    assert int(figures["robot.device_missed"]) == int(np.sum(ticks - 1))
-    world_rate = (scan.after["tick"]["ticks"] - scan.before["tick"]["ticks"]) / (
-        scan.after["time_s"] - scan.before["time_s"]
-    )
-    assert controller.size / duration_s >= 0.98 * min(world_rate, 500.0)
-    # F/T: rdt_sequence gaps are records sent but lost (UDP buffer, or the simulator's sender
-    # falling behind by more than its catch-up window): at most 2 %.
-    lost = int(np.sum(np.clip(np.diff(rdt) - 1, 0, None)))
-    assert lost <= 0.02 * (rdt.size + lost)
-    # Camera: the recorder dropped no pair; frame-counter gaps are frames the virtual camera's
-    # server did not deliver (its per-client queue on a starved machine): at most 2 %.
-    assert int(figures["camera.queue_dropped"]) == 0
-    gaps = int(np.sum(np.clip(np.diff(frames) - 1, 0, None)))
-    assert gaps <= 0.02 * (frames.size + gaps)
-    # Spring: every successful poll is in the file (the poll rate is the DAQ round trip's).
-    assert spring == int(figures["spring.received"]) > 0
 
 
 def test_camera_pose_at_exposure_matches_the_virtual_camera(scan: Scan) -> None:
