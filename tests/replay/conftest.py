@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from machine_baseline import scaled
 from replay_rig import make_ready
 from replay_sessions import copy_session, make_session
 from virtual_rig import TEST_SIM_TOML
@@ -25,6 +26,11 @@ if TYPE_CHECKING:
 
     from rig.config import RigConfig
     from simulator.rig_process import VirtualRigProcess
+
+
+STALE_CAP_S = 0.6
+"""The stale bound never exceeds this: the F/T and DAQ dropouts the fault tests inject last
+0.8 s, and the monitor must trip within them."""
 
 
 @pytest.fixture(scope="session")
@@ -61,8 +67,8 @@ def session_folder(replay_base: Path, tmp_path: Path) -> Path:
 
 @pytest.fixture
 def ready_rig(virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig) -> Iterator[RigConfig]:
-    """The rig config with the virtual rig's stale bound (400 ms: the dropouts the tests inject
-    last 800 ms), the rig ready before and after the test.
+    """The rig config with the virtual rig's stale bound and servo timeout (scaled by the machine
+    baseline; the dropouts the tests inject last 800 ms), the rig ready before and after the test.
 
     Its ``T_tool0_camera`` is the virtual mounting's true one, as after a hand-eye calibration
     (measured to 0.02 mm / 0.02 deg): the sessions' surface is the true body mesh, and a
@@ -75,5 +81,13 @@ def ready_rig(virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig) -> 
         virtual_rig_config,
         calibration=replace(virtual_rig_config.calibration, T_tool0_camera=truth),
     )
-    yield virtual_rig_limits(calibrated)
+    limits = virtual_rig_limits(calibrated)
+    # The virtual rig's bounds hold on a quiet machine; stretched by how late this machine wakes
+    # threads (never so far that an injected dropout could go unnoticed).
+    stale = min(scaled(limits.safety.stale_after_s), STALE_CAP_S)
+    yield replace(
+        limits,
+        safety=replace(limits.safety, stale_after_s=stale),
+        servo=replace(limits.servo, timeout_s=scaled(limits.servo.timeout_s)),
+    )
     make_ready(virtual_rig, virtual_rig_config)

@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 
 import pytest
+from machine_baseline import scaled
 
 from replay.config import LoopConfig
 from replay.force_loop import LoopMode, SpringForceLoop
@@ -60,6 +61,12 @@ def _wait(condition: object, timeout_s: float = 3.0) -> None:
         time.sleep(0.01)
 
 
+def _iterations(spring: SpringForceLoop, n: int) -> None:
+    """Wait until the loop thread has run ``n`` more iterations."""
+    start = spring.stats().iterations
+    _wait(lambda: spring.stats().iterations >= start + n)
+
+
 @pytest.fixture
 def loop() -> tuple[SpringForceLoop, Plant, FakeBus]:
     plant = Plant()
@@ -92,7 +99,7 @@ def test_hold_regulate_retract(loop: tuple[SpringForceLoop, Plant, FakeBus]) -> 
     _wait(lambda: plant.rod_mm <= LoopConfig().retract_mm + 1e-9)
     spring.regulate(5.0)  # latched: ignored until released
     spring.hold()
-    time.sleep(0.05)
+    _iterations(spring, 10)
     assert spring.mode is LoopMode.RETRACT
     assert plant.rod_mm == pytest.approx(LoopConfig().retract_mm)
     spring.release()
@@ -104,10 +111,10 @@ def test_no_integration_without_contact(loop: tuple[SpringForceLoop, Plant, Fake
     _wait(lambda: abs(plant.rod_mm - 13.5) < 1e-9)
     plant.push_mm = -20.0  # lifted far off the surface
     spring.regulate(5.0)
-    time.sleep(0.3)
+    _iterations(spring, 75)  # 0.3 s of the loop
     # Out of contact the goal stays where it was: the loop never winds the servo out.
     assert plant.rod_mm == pytest.approx(13.5)
     plant.push_mm = 5.0  # contact again: the set-point ramps from the present force
     _wait(lambda: spring.latest is not None and abs(spring.latest.force_n - 5.0) < 0.02)
-    assert spring.heartbeat_age_s() < 0.1
+    assert spring.heartbeat_age_s() < scaled(0.1)
     assert spring.stats().iterations > 50

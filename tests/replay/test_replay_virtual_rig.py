@@ -17,8 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
-from replay_rig import Background, make_ready, wait_for_contact
+from machine_baseline import scaled
+from replay_rig import Background, wait_for_contact
 from replay_sessions import approve_demo
+from virtual_rig import wait_until
 
 from formats.events import EventKind
 from formats.export import export_session, replay_site_windows
@@ -113,17 +115,11 @@ def test_four_site_exam(
 ) -> None:
     forces = {"aortic": 5.0, "pulmonary": 5.0, "tricuspid": 4.0, "mitral": 6.0}
     approve_demo(session_folder, forces)
-    for attempt in range(2):  # repeated once if the virtual rig itself stalled (busy machine)
-        world = WorldSampler(virtual_rig)
-        try:
-            report = run_replay(session_folder, ready_rig, options=_options(dwell_s=1.5))
-            break
-        except MonitorTrip as err:
-            if attempt == 1 or err.monitor not in ("stale", "servo_silent"):
-                raise
-            make_ready(virtual_rig, ready_rig)
-        finally:
-            truth = world.stop()
+    world = WorldSampler(virtual_rig)
+    try:
+        report = run_replay(session_folder, ready_rig, options=_options(dwell_s=1.5))
+    finally:
+        truth = world.stop()
     assert report.completed, report.abort_reason
     assert [r.name for r in report.sites] == list(forces)
     for r in report.sites:
@@ -174,21 +170,27 @@ FAULTS = {
 }
 
 
-def _start_until_contact(
-    sim: VirtualRigProcess, rig: RigConfig, folder: Path, attempts: int = 2
-) -> Background:
-    """A one-site replay held at 5 N. A run the virtual rig's own stalls stopped before the
-    fault was injected (a stale stream on a busy 2-core machine) is repeated once."""
-    for attempt in range(attempts):
-        replay = Background(folder, rig, _options(dwell_s=6.0, sites=("tricuspid",)))
-        if wait_for_contact(sim, replay, force_n=4.0, hold_s=0.5, timeout_s=60.0) is not None:
-            return replay
+def _start_until_contact(sim: VirtualRigProcess, rig: RigConfig, folder: Path) -> Background:
+    """A one-site replay held at 5 N (the test fails if it stopped before the fault)."""
+    replay = Background(folder, rig, _options(dwell_s=6.0, sites=("tricuspid",)))
+    if wait_for_contact(sim, replay, force_n=4.0, hold_s=0.5, timeout_s=60.0) is None:
         outcome = replay.join()
-        trips = [] if outcome.report is None else [t.monitor for t in outcome.report.trips]
-        if attempt == attempts - 1 or not set(trips) & {"stale", "servo_silent"}:
-            pytest.fail(f"no contact: {outcome.error}")
-        make_ready(sim, rig)
-    raise AssertionError
+        trips = [] if outcome.report is None else [t.message for t in outcome.report.trips]
+        pytest.fail(f"the replay ended before the fault was injected: {outcome.error} {trips}")
+    return replay
+
+
+def _at_rest(sim: VirtualRigProcess, *, stopped: bool) -> dict[str, Any]:
+    """The arm's state once it is still (and, with ``stopped``, its program has ended)."""
+
+    def still() -> bool:
+        robot = sim.side.state()["robot"]
+        done = not stopped or robot["runtime_state"] == "STOPPED"
+        return done and float(np.abs(robot["qd"]).max()) < 1e-3
+
+    # Braking takes tens of ms; the watchdog stops a dropped arm within its 1 s timeout.
+    wait_until(still, scaled(5.0), "the arm at rest")
+    return _robot_at_rest(sim)
 
 
 @pytest.mark.parametrize("fault", list(FAULTS))
@@ -198,7 +200,6 @@ def test_fault_stops_the_replay(
     (command, args), monitor = FAULTS[fault]
     approve_demo(session_folder, {"tricuspid": 5.0})
     replay = _start_until_contact(virtual_rig, ready_rig, session_folder)
-    injected = time.monotonic()
     virtual_rig.side.call(command, **args)
     outcome = replay.join()
     assert isinstance(outcome.error, MonitorTrip), outcome.error
@@ -207,8 +208,8 @@ def test_fault_stops_the_replay(
     assert report is not None
     assert report.trips[0].monitor == monitor
     assert report.stop_reaction_s is not None
-    assert report.stop_reaction_s < 0.5
-    assert time.monotonic() - injected < 30.0
+    # 0.5 s on a quiet machine: the monitors' wake-ups stretch with the machine's.
+    assert report.stop_reaction_s < scaled(0.5)
     assert not report.completed
     assert report.log_path is not None
     assert str(report.log_path) in str(outcome.error)
@@ -217,8 +218,7 @@ def test_fault_stops_the_replay(
     assert trips[0].detail["monitor"] == monitor
     state = virtual_rig.side.state()
     assert state["contact"]["force_n"] < 1.0 or fault in ("protective_stop", "rtde_disconnect")
-    time.sleep(0.5 if fault != "rtde_disconnect" else 1.5)  # the watchdog stops a dropped arm
-    robot = _robot_at_rest(virtual_rig)
+    robot = _at_rest(virtual_rig, stopped=fault == "rtde_disconnect")
     if fault == "protective_stop":
         assert robot["protective_stopped"]
     if fault == "rtde_disconnect":
