@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 import pytest
+from machine_baseline import scaled
+from virtual_rig import wait_until
 
 from formats.events import EventKind
 from recorder.capture import CaptureGate, CaptureRequest, FrameSeen
@@ -37,10 +39,12 @@ def _frame(n: int, *, view_lag_ns: int = 0) -> FrameSeen:
 
 def _feed(gate: CaptureGate, frames: list[FrameSeen], kept: list[bool]) -> threading.Thread:
     def run() -> None:
-        time.sleep(0.05)
-        for f in frames:
-            kept.append(gate.offer(f))
-            time.sleep(0.002)
+        wait_until(
+            lambda: gate._request is not None or gate._grab is not None,
+            5.0,
+            "capture() or grab() opened the gate",
+        )
+        kept.extend(gate.offer(f) for f in frames)
 
     thread = threading.Thread(target=run)
     thread.start()
@@ -81,7 +85,8 @@ def test_capture_times_out_incomplete_with_an_end_event() -> None:
     request = CaptureRequest(index=0, label="p", detail={}, count=5, min_view_ns=0)
     kept: list[bool] = []
     feeder = _feed(gate, frames, kept)
-    result = gate.capture(request, timeout_s=0.5, abort=threading.Event(), now_ns=time.time_ns)
+    timeout = scaled(0.5)  # the feeder offers both frames within it
+    result = gate.capture(request, timeout_s=timeout, abort=threading.Event(), now_ns=time.time_ns)
     feeder.join()
     assert not result.complete
     assert result.frames == 2
@@ -102,7 +107,7 @@ def test_abort_ends_a_capture_at_once() -> None:
         now_ns=time.time_ns,
     )
     assert not result.complete
-    assert time.monotonic() - started < 1.0
+    assert time.monotonic() - started < scaled(1.0)  # at once, not after the 30 s
 
 
 def test_grab_hands_over_fresh_frames_and_fails_clearly_without_them() -> None:

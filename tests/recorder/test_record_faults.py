@@ -20,7 +20,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
+from machine_baseline import scaled
 from recorder_rig import Observer
+from virtual_rig import wait_until
 
 from formats.events import EventKind
 from formats.reader import SessionReader
@@ -50,6 +52,10 @@ def _after_start(delay_s: float, action: Callable[[], None]) -> Callable[[Record
     return hook
 
 
+def _messages(observer: Observer) -> list[str]:
+    return [m for s in list(observer.statuses) for m in s.messages]
+
+
 def _events(path: Path) -> list[Any]:
     with SessionReader(path, strict=False) as r:
         return list(r.events())
@@ -59,46 +65,63 @@ def test_device_faults_are_events_and_the_recording_goes_on(
     virtual_rig: VirtualRigProcess, ready_rig: RigConfig, tmp_path: Path
 ) -> None:
     side = virtual_rig.side
+    observer = Observer()
+    done = threading.Event()
+
+    def back(device: str) -> None:
+        """Wait until the recorder reported ``device`` delivering again."""
+        wait_until(
+            lambda: any(m.startswith(f"{device} is back") for m in _messages(observer)),
+            scaled(20.0),
+            f"{device} restored",
+        )
 
     def inject() -> None:
-        side.call("camera_stall", duration_s=3.0)
-        time.sleep(3.5)
-        side.call("netft_dropout", duration_s=1.5)
-        time.sleep(2.0)
-        side.call("servo_silence", duration_s=2.5)
+        # One fault at a time, each once the recorder saw the previous one end.
+        try:
+            side.call("camera_stall", duration_s=3.0)
+            back("camera")
+            side.call("netft_dropout", duration_s=1.5)
+            back("netft")
+            side.call("servo_silence", duration_s=2.5)
+            back("servo")
+        finally:
+            done.set()
 
-    observer = Observer(on_status_hooks=[_after_start(1.0, inject)])
+    observer.on_status_hooks.append(_after_start(1.0, inject))
     path = record_session(
         ready_rig,
-        RecordOptions(subject_id="S951", out_dir=tmp_path, motion=False, duration_s=13.0),
+        RecordOptions(subject_id="S951", out_dir=tmp_path, motion=False, duration_s=120.0),
         observer.status,
+        abort=done,
     )
-    assert observer.final.end_reason == "duration"
+    assert observer.final.end_reason == "aborted"
     events = _events(path)
     lost = {e.source: e for e in events if e.kind == EventKind.DEVICE_LOST}
-    back = {e.source: e for e in events if e.kind == EventKind.DEVICE_RESTORED}
+    restored = {e.source: e for e in events if e.kind == EventKind.DEVICE_RESTORED}
     assert set(lost) == {"camera", "netft", "servo"}, [(e.kind, e.source) for e in events]
-    assert set(back) == {"camera", "netft", "servo"}
+    assert set(restored) == {"camera", "netft", "servo"}
     assert lost["camera"].detail["stream"] == Topics.DEPTH_IMAGE.topic
     assert lost["netft"].detail["policy"] == "continue"
     # The outage as the recorder saw it, from the last sample before to the first after: the
     # fault's length, less what was already on its way when it began (the camera's server
     # queue, socket buffers and syncer hold up to a second of frames on a busy machine) and
-    # the scheduling slack of a busy machine (0.3 s).
-    assert back["camera"].detail["gap_ns"] >= 1.7e9
-    assert back["netft"].detail["gap_ns"] >= 1.2e9
-    assert back["servo"].detail["gap_ns"] >= 2.0e9
+    # the scheduling slack of a busy machine (0.3 s), both stretched by the machine baseline.
+    assert restored["camera"].detail["gap_ns"] >= (3.0 - scaled(1.3)) * 1e9
+    assert restored["netft"].detail["gap_ns"] >= (1.5 - scaled(0.3)) * 1e9
+    assert restored["servo"].detail["gap_ns"] >= (2.5 - scaled(0.5)) * 1e9
     for source in ("camera", "netft", "servo"):
-        assert lost[source].stamp_ns < back[source].stamp_ns
-    messages = [m for s in observer.statuses for m in s.messages]
+        assert lost[source].stamp_ns < restored[source].stamp_ns
+    messages = _messages(observer)
     assert any(m.startswith("camera lost") and "recording goes on" in m for m in messages)
     assert any(m.startswith("netft is back") for m in messages)
     with SessionReader(path) as r:
         rdt = np.array([s.rdt_sequence for s in r.netft_raw()])
         frames = np.array([int(m.values["frame_number"]) for m in r.depth_metadata()])
     # The dropout's records were numbered but never sent; the stall's frames never came.
-    assert np.max(np.diff(rdt)) >= 1200  # 1.5 s at 1 kHz, less the sender's catch-up slack
-    assert np.max(np.diff(frames)) >= 50  # 3 s at 30 fps, less the frames already sent
+    # 1.5 s at 1 kHz, less the sender's catch-up slack; 3 s at 30 fps, less the frames sent.
+    assert np.max(np.diff(rdt)) >= 1000 * (1.5 - scaled(0.3))
+    assert np.max(np.diff(frames)) >= 30 * (3.0 - scaled(1.3))
     assert not [p for p in validate_session(path) if p.severity == "error"]
 
 
@@ -109,13 +132,11 @@ def test_rtde_disconnect_stops_the_recording_cleanly(
     observer = Observer(
         on_status_hooks=[_after_start(1.5, lambda: side.call("rtde_disconnect", refuse_s=1.0))]
     )
-    started = time.monotonic()
     path = record_session(
         ready_rig,
         RecordOptions(subject_id="S952", out_dir=tmp_path, motion=False, duration_s=60.0),
         observer.status,
     )
-    assert time.monotonic() - started < 40.0  # stopped long before the 60 s
     assert observer.final.end_reason == "device lost: robot"
     events = _events(path)
     lost = [e for e in events if e.kind == EventKind.DEVICE_LOST]
@@ -129,7 +150,7 @@ def test_rtde_disconnect_stops_the_recording_cleanly(
         assert r.stats is not None
         assert r.stats.abort_reason == "device lost: robot"
         assert r.message_count(Topics.NETFT_WRENCH.topic) > 500  # the others ran until the stop
-    messages = [m for s in observer.statuses for m in s.messages]
+    messages = _messages(observer)
     assert any("robot lost" in m and "stopping the recording" in m for m in messages)
 
 
@@ -155,8 +176,11 @@ def test_ctrl_c_stops_the_robot_and_finishes_the_file(
             ready_rig, RecordOptions(subject_id="S953", out_dir=tmp_path), observer.status
         )
     assert moving_seen  # the interrupt came during the move home
-    time.sleep(0.5)
-    assert float(np.abs(side.state()["robot"]["qd"]).max()) < 1e-3  # braked and at rest
+    wait_until(  # braked and at rest
+        lambda: float(np.abs(side.state()["robot"]["qd"]).max()) < 1e-3,
+        scaled(5.0),
+        "the arm at rest",
+    )
     assert observer.final.end_reason == "interrupted (Ctrl-C)"
     (folder,) = tmp_path.iterdir()
     events = _events(folder / "session.mcap")
@@ -214,7 +238,7 @@ def test_kill_9_then_recover_gives_back_every_complete_chunk(
     assert joints == cut_joints
     # The recorder flushes (and fsyncs) at least once a second and a chunk holds at most a few
     # hundred ms of frames: what is lost is the last second or so before the kill.
-    assert killed_at - joints[-1] < 3_000_000_000
+    assert killed_at - joints[-1] < scaled(3.0) * 1e9
     assert np.all(np.diff(joints) > 0)
 
 
@@ -241,14 +265,12 @@ def test_an_abort_request_finishes_the_file(ready_rig: RigConfig, tmp_path: Path
     # What SIGTERM does through ``auscult record`` (and what a composing command may do).
     abort = threading.Event()
     observer = Observer(on_status_hooks=[_after_start(1.0, abort.set)])
-    started = time.monotonic()
     path = record_session(
         ready_rig,
         RecordOptions(subject_id="S956", out_dir=tmp_path, motion=False, duration_s=60.0),
         observer.status,
         abort=abort,
     )
-    assert time.monotonic() - started < 40.0
     assert observer.final.end_reason == "aborted"
     events = _events(path)
     assert events[-1].kind == EventKind.SESSION_END

@@ -1,3 +1,4 @@
+import itertools
 import time
 
 import pytest
@@ -15,7 +16,7 @@ def test_loop_keeps_rate_without_drift_despite_body_time() -> None:
         slots.append(loop.sleep())
         assert time.perf_counter_ns() >= slots[-1]  # never early
         time.sleep(0.002)  # body takes 40 % of the 5 ms period: the grid must absorb it
-    steps = [(b - a) / loop.period_ns for a, b in zip(slots, slots[1:], strict=False)]
+    steps = [(b - a) / loop.period_ns for a, b in itertools.pairwise(slots)]
     assert all(step == int(step) and step >= 1 for step in steps)  # on the grid, no drift
     stats = loop.stats()
     assert sum(steps) == 100 + stats.overruns  # a late wake skips whole slots, counted

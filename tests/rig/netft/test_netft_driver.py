@@ -6,12 +6,12 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from virtual_rig import wait_until
 
 from rig.errors import DeviceTimeoutError
 from rig.netft.config import NetFTConfig
 from rig.netft.driver import NetFTDriver
 from rig.netft.protocol import Command, Record, decode_request, encode_record, encode_records
-from virtual_rig import wait_until
 
 
 class FakeSensor:

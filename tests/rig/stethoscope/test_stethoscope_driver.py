@@ -3,9 +3,9 @@
 import ctypes.util
 import sys
 import threading
-import time
 import tomllib
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -130,9 +130,18 @@ def test_record_collects_exactly_the_duration_with_gaps_zero_filled() -> None:
     source = ScriptedSource()
     steth = Stethoscope(StethoscopeConfig(), source=source)
     steth.start()
+    drained = threading.Event()
+    drain = steth.drain
+
+    def drain_then_signal() -> list[Any]:
+        chunks = drain()
+        drained.set()
+        return chunks
+
+    steth.drain = drain_then_signal  # type: ignore[method-assign]
 
     def feed() -> None:
-        time.sleep(0.05)  # record() has drained the queue and waits by now
+        assert drained.wait(5.0)  # record() drops what came before it; feed after that
         for i in range(6):
             source.emit(1000 + 100 * i + (100 if i >= 2 else 0))  # 100 lost before the 3rd
 

@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 import pynetft
 import pytest
+from virtual_rig import wait_until
 
 from rig.errors import DeviceConnectionError, DeviceTimeoutError
 from rig.netft.config import NetFTConfig
@@ -21,7 +22,6 @@ from rig.netft.driver import NetFTDriver
 from rig.netft.protocol import Status
 from simulator.netft.config import NetFTSimConfig
 from simulator.netft.server import NetFTServer
-from virtual_rig import wait_until
 
 pytestmark = pytest.mark.real_time  # 30 fps / 1 kHz streams on a shared machine
 
