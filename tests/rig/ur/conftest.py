@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from virtual_rig import wait_until
 
 from rig.ur.config import UrConfig
 from rig.ur.driver import UrRobot
@@ -45,7 +45,7 @@ def robot(connected: UrRobot, ur_sim: SimulatorProcess) -> UrRobot:
     connected.set_speed_slider(1.0)
     if not connected.is_program_running():
         connected.restart_program()
-    time.sleep(0.005)
+    wait_until(connected.is_program_running, 5.0, "the control script running")
     if np.abs(connected.joints() - HOME).max() > 1e-9:
         connected.move_j_and_wait(HOME, speed=1.05, acceleration=1.4)
     return connected

@@ -14,7 +14,9 @@ import time
 
 import numpy as np
 import pytest
+from machine_baseline import scaled
 from numpy.testing import assert_allclose
+from virtual_rig import wait_until
 
 from rig.errors import DeviceConnectionError, DeviceTimeoutError, MissingSdkError, MotionError
 from rig.kinematics import fk
@@ -53,7 +55,9 @@ def test_state_reads_every_field(robot: UrRobot) -> None:
     assert s.speed_scaling == pytest.approx(1.0)
     later = robot.controller_time_s()
     time.sleep(0.05)
-    assert robot.controller_time_s() - later == pytest.approx(0.05, abs=0.02)
+    # The controller clock runs in real time: 50 ms on, less a package or two of delivery lag
+    # (2 ms each), plus however late this thread woke.
+    assert 0.05 - 0.006 <= robot.controller_time_s() - later <= 0.05 + scaled(0.02)
 
 
 def test_move_l_and_wait_completes_on_time(robot: UrRobot) -> None:
@@ -62,7 +66,7 @@ def test_move_l_and_wait_completes_on_time(robot: UrRobot) -> None:
     assert result.completed
     assert not result.aborted
     theory = trapezoid_s(0.1, 0.2, 1.0)
-    assert theory - 0.005 <= result.duration_s <= theory + SLACK_S
+    assert theory - 0.005 <= result.duration_s <= theory + scaled(SLACK_S)
     assert_allclose(result.final_T_base_tcp, target, atol=1e-6)
 
 
@@ -72,7 +76,7 @@ def test_move_j_and_wait_reaches_the_joints(robot: UrRobot) -> None:
     assert result.completed
     assert_allclose(result.final_q, target, atol=1e-12)
     theory = trapezoid_s(0.3, 1.0, 1.4)
-    assert theory - 0.005 <= result.duration_s <= theory + SLACK_S
+    assert theory - 0.005 <= result.duration_s <= theory + scaled(SLACK_S)
 
 
 def test_requests_above_the_caps_are_clipped_and_logged(
@@ -116,8 +120,7 @@ def test_a_wait_that_times_out_stops_the_robot(robot: UrRobot) -> None:
     handle = robot.move_l(offset(robot.tcp_pose(), dz=-0.15), speed=0.05, acceleration=0.5)
     with pytest.raises(DeviceTimeoutError, match=r"did not finish within 0\.3 s"):
         robot.wait(handle, timeout_s=0.3)
-    time.sleep(0.1)  # braking from 0.05 m/s at 2 m/s^2 takes 25 ms
-    assert robot.is_steady()
+    wait_until(robot.is_steady, scaled(2.0), "braked")  # from 0.05 m/s at 2 m/s^2: 25 ms
 
 
 def test_protective_stop_during_a_move_raises_then_recovers(
@@ -139,7 +142,7 @@ def test_protective_stop_during_a_move_raises_then_recovers(
 
 def test_a_stopped_program_is_reported_and_restartable(robot: UrRobot) -> None:
     robot.arm_watchdog(20.0)  # nobody kicks it: the program stops after 50 ms
-    time.sleep(0.3)
+    wait_until(lambda: not robot.is_program_running(), scaled(2.0), "the watchdog stopped it")
     with pytest.raises(MotionError, match="control script is not running"):
         robot.move_j(HOME + np.array([0.1, 0, 0, 0, 0, 0]))
     robot.disarm_watchdog()
@@ -155,7 +158,7 @@ def test_kicked_watchdog_keeps_the_program_alive(robot: UrRobot) -> None:
     assert robot.is_program_running()
     robot.disarm_watchdog()
     robot.restart_program()  # the only way to drop an armed watchdog is a new program
-    time.sleep(0.1)
+    time.sleep(0.1)  # longer than the 50 ms watchdog would have allowed
     assert robot.is_program_running()
 
 
@@ -164,7 +167,7 @@ def test_speed_slider_scales_motion_time(robot: UrRobot) -> None:
     target = HOME + np.array([0.3, 0, 0, 0, 0, 0])
     result = robot.move_j_and_wait(target, speed=1.0, acceleration=1.4)
     theory = trapezoid_s(0.3, 1.0, 1.4) / 0.5
-    assert theory - 0.005 <= result.duration_s <= theory + SLACK_S
+    assert theory - 0.005 <= result.duration_s <= theory + scaled(SLACK_S)
     with pytest.raises(MotionError, match=r"\[0, 1\]"):
         robot.set_speed_slider(1.5)
 
@@ -174,15 +177,18 @@ def test_servo_l_streaming_and_speed_l(robot: UrRobot) -> None:
     for i in range(100):
         robot.servo_l(offset(start, dz=-0.02 * (i + 1) / 100))
         time.sleep(0.002)
-    time.sleep(0.5)
+    wait_until(  # the servo thread converges on the last set-point
+        lambda: abs(robot.tcp_pose()[2, 3] - (start[2, 3] - 0.02)) <= 1e-4,
+        scaled(3.0),
+        "the servo at its last set-point",
+    )
     robot.servo_stop()
-    assert robot.tcp_pose()[2, 3] == pytest.approx(start[2, 3] - 0.02, abs=1e-4)
     robot.speed_l([0.0, 0.0, 0.03, 0.0, 0.0, 0.0], acceleration=0.5)
-    time.sleep(0.3)
-    assert robot.state().tcp_speed[2] == pytest.approx(0.03, abs=1e-6)
+    wait_until(  # a 60 ms ramp at 0.5 m/s^2, then constant
+        lambda: abs(robot.state().tcp_speed[2] - 0.03) <= 1e-6, scaled(2.0), "cruising"
+    )
     robot.speed_stop()
-    time.sleep(0.05)
-    assert robot.is_steady()
+    wait_until(robot.is_steady, scaled(2.0), "stopped")
 
 
 def test_tcp_offset_changes_the_reported_and_commanded_tcp(robot: UrRobot) -> None:
@@ -191,8 +197,11 @@ def test_tcp_offset_changes_the_reported_and_commanded_tcp(robot: UrRobot) -> No
     robot.set_tcp_offset(T_tool0_tcp)
     try:
         assert_allclose(robot.tcp_offset(), T_tool0_tcp, atol=1e-12)
-        time.sleep(0.01)
-        assert_allclose(robot.tcp_pose(), fk(HOME) @ T_tool0_tcp, atol=1e-9)
+        wait_until(  # the next state package reports the new TCP
+            lambda: np.allclose(robot.tcp_pose(), fk(HOME) @ T_tool0_tcp, rtol=0, atol=1e-9),
+            scaled(2.0),
+            "the new TCP reported",
+        )
         target = offset(robot.tcp_pose(), dz=0.03)
         result = robot.move_l_and_wait(target)
         assert_allclose(result.final_T_base_tcp, target, atol=1e-6)
@@ -245,7 +254,7 @@ def test_lost_connection_is_detected_and_reconnect_restores_the_robot(tmp_path: 
             robot.move_j(HOME)
         with pytest.raises(DeviceConnectionError, match="connection was lost"):
             robot.state()
-        time.sleep(2.0)  # the controller refuses connections meanwhile
+        time.sleep(2.0)  # the controller refuses connections for refuse_s (modelled time)
         robot.reconnect()
         robot.set_speed_slider(0.5)
         assert robot.is_connected  # set_speed_slider returned: the controller took 0.5

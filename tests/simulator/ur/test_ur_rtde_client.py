@@ -18,6 +18,7 @@ from typing import Any, Self
 
 import numpy as np
 import pytest
+from machine_baseline import load_factor, scaled
 from numpy.testing import assert_allclose
 
 from formats.geometry import pose_vector_to_matrix
@@ -86,7 +87,7 @@ def trapezoid_s(distance: float, speed: float, acceleration: float) -> float:
 
 def _eventually(condition: Any, timeout_s: float = 0.5) -> bool:
     """State changes reach the client with the next 2 ms package; poll briefly for them."""
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while not condition():
         if time.monotonic() > deadline:
             return False
@@ -139,12 +140,12 @@ def test_state_streams_at_500_hz_with_the_controller_clock(
     # and every cycle run sends one package to each streaming client (receive and control).
     assert (ticks + missed) / wall == pytest.approx(500.0, rel=0.02)
     assert sent == pytest.approx(2 * ticks, rel=0.02)
-    assert missed <= 0.2 * (ticks + missed)  # `auscult bench rig` measures rate and jitter
-    # The controller clock runs in real time, in 2 ms cycles.
-    assert (stamps[-1] - stamps[0]) / elapsed == pytest.approx(1.0, abs=0.05)
+    # How many cycles a loaded machine makes it skip is `auscult bench rig`'s to measure.
+    # The controller clock runs in real time (skipped cycles included), in 2 ms cycles.
+    assert (stamps[-1] - stamps[0]) / elapsed == pytest.approx(1.0, abs=scaled(0.05))
     assert np.median(np.diff(stamps)) == pytest.approx(0.002, abs=1e-9)
     # The client sees most packages (it keeps only the newest, so a busy reader skips some).
-    assert len(stamps) >= 250
+    assert len(stamps) >= 250 / load_factor()
 
 
 def test_initial_state_is_home_and_running(ur: dict[str, Any]) -> None:
@@ -167,7 +168,7 @@ def test_sync_move_l_takes_trapezoid_time_and_reaches_the_target(ur: dict[str, A
     assert ok
     theory = trapezoid_s(0.112, 0.25, 1.2)  # 0.657 s, the reference's measured case
     assert sampler.motion_time() == pytest.approx(theory, abs=PROFILE_TOL_S)
-    assert theory - 0.005 <= elapsed <= theory + WALL_SLACK_S
+    assert theory - 0.005 <= elapsed <= theory + scaled(WALL_SLACK_S)
     peak = max(float(np.linalg.norm(s[3][:3])) for s in sampler.samples)
     assert peak == pytest.approx(0.25, abs=1e-6)  # cruises at the commanded tool speed
     _settle(receive)
@@ -205,7 +206,7 @@ def test_sync_move_j_is_synchronised_and_timed(ur: dict[str, Any]) -> None:
     assert ok
     theory = trapezoid_s(0.5, 1.05, 1.4)  # the leading joint sets the time: 1.195 s
     assert sampler.motion_time() == pytest.approx(theory, abs=PROFILE_TOL_S)
-    assert theory - 0.005 <= elapsed <= theory + WALL_SLACK_S
+    assert theory - 0.005 <= elapsed <= theory + scaled(WALL_SLACK_S)
     for _, qd, _, _ in sampler.moving():  # every joint at the same fraction of its travel
         assert_allclose(qd / qd[0], [1.0, 0.5, -0.2, 0.0, 0.0, 0.6], atol=1e-6)
     _settle(receive)
@@ -224,8 +225,7 @@ def test_async_move_reports_progress_and_steadiness(ur: dict[str, Any]) -> None:
     while control.getAsyncOperationProgress() >= 0 and time.monotonic() < deadline:
         time.sleep(0.002)
     assert control.getAsyncOperationProgress() < 0
-    time.sleep(0.01)  # one more cycle so the joint speeds read zero
-    assert control.isSteady()
+    assert _eventually(control.isSteady)  # one more cycle so the joint speeds read zero
     assert_allclose(receive.getActualTCPPose()[:3], target[:3], atol=1e-6)
 
 
@@ -302,10 +302,10 @@ def test_speed_l_holds_the_commanded_twist(ur: dict[str, Any]) -> None:
     time.sleep(0.4)  # 0.1 s ramp at 0.5 m/s^2, then constant
     assert_allclose(receive.getActualTCPSpeed(), [0.05, 0, 0, 0, 0, 0], atol=1e-6)
     control.speedStop(1.0)
-    time.sleep(0.2)  # braking from 0.05 m/s at 1 m/s^2 takes 50 ms
-    assert control.isSteady()
+    assert _eventually(control.isSteady)  # braking from 0.05 m/s at 1 m/s^2 takes 50 ms
     moved = np.array(receive.getActualTCPPose()) - start
-    assert 0.015 < moved[0] < 0.05  # ~0.4 s at 0.05 m/s, plus however late speedStop arrives
+    # ~0.4 s at 0.05 m/s, plus however late speedStop arrives (0.6 s on a quiet machine).
+    assert 0.015 < moved[0] < 0.05 * (0.4 + scaled(0.6))
     assert_allclose(moved[1:3], [0.0, 0.0], atol=1e-6)
 
 
@@ -376,9 +376,9 @@ def test_injected_protective_stop_ends_a_sync_move(
     ur_sim.command("protective_stop", reason="test")
     mover.join(timeout=5.0)
     assert result["ok"] is False
-    assert result["elapsed"] < 1.0  # returned at the stop, not at the end of the 2.2 s move
-    time.sleep(0.2)  # the category-2 stop brakes the arm
-    assert max(abs(v) for v in receive.getActualQd()) < 1e-9
+    # Returned at the stop, not at the end of the 2.2 s move.
+    assert result["elapsed"] < scaled(1.0)
+    assert _eventually(lambda: max(abs(v) for v in receive.getActualQd()) < 1e-9)  # braked
     assert receive.getActualTCPPose()[0] > target[0] + 0.1
 
 
@@ -393,7 +393,7 @@ def test_speed_slider_scales_motion_time(ur: dict[str, Any]) -> None:
     assert ok
     theory = trapezoid_s(0.3, 1.0, 2.0) / 0.5  # time scaling by the slider fraction
     assert sampler.motion_time() == pytest.approx(theory, abs=PROFILE_TOL_S)
-    assert theory - 0.005 <= elapsed <= theory + WALL_SLACK_S
+    assert theory - 0.005 <= elapsed <= theory + scaled(WALL_SLACK_S)
     # A triangular profile peaking at sqrt(a d) = 0.775 rad/s, halved by the slider; the peak
     # falls between 2 ms samples (accelerating at 0.5 rad/s^2 scaled: 1 mrad/s per cycle).
     peak = max(float(s[1][0]) for s in sampler.samples)
