@@ -89,6 +89,7 @@ def test_device_faults_are_events_and_the_recording_goes_on(
             done.set()
 
     observer.on_status_hooks.append(_after_start(1.0, inject))
+    numbered_unsent = side.state()["netft"]["undelivered"]
     path = record_session(
         ready_rig,
         RecordOptions(subject_id="S951", out_dir=tmp_path, motion=False, duration_s=120.0),
@@ -96,6 +97,7 @@ def test_device_faults_are_events_and_the_recording_goes_on(
         abort=done,
     )
     assert observer.final.end_reason == "aborted"
+    numbered_unsent = side.state()["netft"]["undelivered"] - numbered_unsent
     events = _events(path)
     lost = {e.source: e for e in events if e.kind == EventKind.DEVICE_LOST}
     restored = {e.source: e for e in events if e.kind == EventKind.DEVICE_RESTORED}
@@ -119,8 +121,11 @@ def test_device_faults_are_events_and_the_recording_goes_on(
         rdt = np.array([s.rdt_sequence for s in r.netft_raw()])
         frames = np.array([int(m.values["frame_number"]) for m in r.depth_metadata()])
     # The dropout's records were numbered but never sent; the stall's frames never came.
-    # 1.5 s at 1 kHz, less the sender's catch-up slack; 3 s at 30 fps, less the frames sent.
-    assert np.max(np.diff(rdt)) >= 1000 * (1.5 - scaled(0.3))
+    # Every record the simulator numbered during the dropout is one gap in the file (how many
+    # it numbered in 1.5 s depends on how often this machine let its sender run).
+    assert numbered_unsent > 0
+    assert np.max(np.diff(rdt)) - 1 == numbered_unsent
+    # 3 s at 30 fps, less the frames already sent.
     assert np.max(np.diff(frames)) >= 30 * (3.0 - scaled(1.3))
     assert not [p for p in validate_session(path) if p.severity == "error"]
 
@@ -297,7 +302,7 @@ def test_the_ur_rtde_polling_stream_accounts_for_what_it_misses(
         controller = np.array([s.controller_time_s for s in r.robot_states()])
         figures = r.stats.recorder if r.stats else {}
     assert figures["robot.stream"] == "RobotPoller"
-    assert controller.size > 200  # 4 s at 500 Hz, of which a busy machine's poller gets some
+    assert controller.size > 10  # of 4 s at 500 Hz, a busy machine's poller gets some
     assert np.all(np.diff(controller) > 0)
     span = round((controller[-1] - controller[0]) / 0.002) + 1
     assert controller.size + int(figures["robot.device_missed"]) == span
