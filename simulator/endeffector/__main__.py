@@ -26,6 +26,7 @@ from simulator.endeffector.rig import EndEffectorRig
 from simulator.mightyzap.config import MightyZapSimConfig
 from simulator.netft.config import NetFTSimConfig
 from simulator.stethoscope.config import StethoscopeSimConfig
+from simulator.stethoscope.listening import Listening
 
 TICK_HZ = 500.0
 
@@ -37,7 +38,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--gap-mm", type=float, default=-5.0, help="surface beyond the tip, mm")
     parser.add_argument("--breathing-mm", type=float, default=0.0, help="surface motion, mm")
     parser.add_argument("--breathing-hz", type=float, default=0.25)
-    parser.add_argument("--site-mm", type=float, default=0.0, help="to the nearest true site")
+    parser.add_argument("--site-mm", type=float, default=0.0, help="to a heart-sound source")
     parser.add_argument("--servo-link", type=Path, default=None, help="symlink to the pty")
     parser.add_argument("--ready-file", type=Path, default=None, help="write endpoints here")
     return parser
@@ -71,6 +72,7 @@ def main() -> None:
         print(text, flush=True)
         loop = RateLoop(TICK_HZ, name="sim-endeffector")
         t = 0.0
+        listening = Listening.at(args.site_mm / 1000.0)
         try:
             while not stop.is_set():
                 loop.sleep()
@@ -78,7 +80,7 @@ def main() -> None:
                 gap = args.gap_mm + args.breathing_mm * math.sin(
                     2 * math.pi * args.breathing_hz * t
                 )
-                rig.tick(1.0 / TICK_HZ, gap / 1000.0, site_distance_m=args.site_mm / 1000.0)
+                rig.tick(1.0 / TICK_HZ, gap / 1000.0, listening=listening)
         except KeyboardInterrupt:
             pass
     stats = loop.stats()

@@ -5,7 +5,8 @@ same contact: the F/T server's wrench source is the physics' wrench, the DAQ ser
 sensor's voltage, the servo server and the physics share one ``ServoModel``, and each tick hands
 the contact force to the stethoscope model. The world (``auscult sim up``) owns the clock and
 calls :meth:`EndEffectorRig.tick` at 500 Hz with what it knows: where the body surface is along
-the tool axis, how far the nearest true site is, and the gravity direction in the sensor frame.
+the tool axis, what the stethoscope hears where it touches, and the gravity direction in the
+sensor frame.
 It feeds ``state.tool_force_n`` to the UR simulator's external-wrench hook, so the robot's
 protective stop sees this same force. Run on its own, ``python -m simulator.endeffector`` ticks
 it against a fixed (optionally breathing) surface.
@@ -13,7 +14,6 @@ it against a fixed (optionally breathing) surface.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Self
 
 from simulator.daq.server import DaqServer
@@ -21,6 +21,7 @@ from simulator.endeffector.physics import EndEffectorModel
 from simulator.mightyzap.model import ServoModel
 from simulator.mightyzap.server import MightyZapServer
 from simulator.netft.server import NetFTServer
+from simulator.stethoscope.listening import SILENT
 from simulator.stethoscope.model import StethoscopeModel
 from simulator.stethoscope.server import StethoscopeServer
 
@@ -37,6 +38,7 @@ if TYPE_CHECKING:
     from simulator.mightyzap.config import MightyZapSimConfig
     from simulator.netft.config import NetFTSimConfig
     from simulator.stethoscope.config import StethoscopeSimConfig
+    from simulator.stethoscope.listening import Listening
 
 DISTANCE_CHANNEL = 0
 """DAQ channel that carries the distance sensor."""
@@ -96,12 +98,12 @@ class EndEffectorRig:
         dt_s: float,
         free_gap_m: float,
         *,
-        site_distance_m: float = math.inf,
+        listening: Listening = SILENT,
         gravity_netft: npt.NDArray[np.float64] | None = None,
     ) -> EndEffectorState:
         """One world tick: servo motion, contact, and the stethoscope's inputs."""
         state = self.physics.step(dt_s, free_gap_m, gravity_netft=gravity_netft)
-        self.stethoscope_model.set_contact(state.contact_force_n, site_distance_m)
+        self.stethoscope_model.set_contact(state.contact_force_n, listening)
         return state
 
     def endpoints(self) -> dict[str, dict[str, str | int]]:

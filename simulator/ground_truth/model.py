@@ -1,11 +1,15 @@
 """The ground truth of a simulated body and how it is computed.
 
-The true sites follow the shared definition in :mod:`formats.sitemap`, applied to the true
-landmarks and ray-cast on the true mesh, so that ``processing`` (detected landmarks,
-reconstructed surface, same code) is evaluated against exactly what it tries to estimate. All
-values are at rest (breathing at the end of expiration); :meth:`GroundTruth.sites_at` and
-:meth:`GroundTruth.landmarks_at` move them with the breathing field as material points of the
-skin.
+Two truths, on purpose. The *map* sites (``sites``) follow the shared definition in
+:mod:`formats.sitemap`, applied to the true landmarks and ray-cast on the true mesh: what
+``processing`` (detected landmarks, reconstructed surface, same code) can at best reach, so its
+own error is measured against exactly what it estimates. The *acoustic* sites
+(``acoustic_sites``) are where each sound is truly heard, from the body's drawn rib cage
+(:mod:`simulator.anatomy`), independent of the map: the clinical error is measured against them.
+A map site whose ray misses the body is listed in ``sites_missed`` (the pipeline's problem to
+flag), never a reason to refuse the body. All values are at rest (breathing at the end of
+expiration); :meth:`GroundTruth.sites_at` and :meth:`GroundTruth.landmarks_at` move them with the
+breathing field as material points of the skin.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import numpy.typing as npt
 
 from formats.geometry import Matrix, check_transform, invert, transform_points
 from formats.sitemap import BodyFrame, SiteMap, builtin_site_map, locate_sites
+from simulator.anatomy import AcousticSite, acoustic_sites, thorax_of
 from simulator.bodies.body import Landmarks
 from simulator.bodies.breathing import BreathingAnchors, BreathingField, BreathingParams
 from simulator.bodies.meshing import MeshRaycaster
@@ -97,7 +102,7 @@ class GroundTruth:
     body_frame : BodyFrame
         The landmark body frame (``formats.sitemap``) of the true landmarks, in ``base``.
     sites : tuple of TrueSite
-        True sites, in map order.
+        The map's sites on the true landmarks and surface, in map order (those that hit).
     site_map : dict
         The map they were placed from (``SiteMap.as_dict()``).
     breathing : BreathingParams or None
@@ -111,6 +116,12 @@ class GroundTruth:
     session : dict
         Free-form facts the session generator adds (e.g. its id and the SHA-256 of
         ``session.mcap``).
+    acoustic_sites : tuple of AcousticSite
+        Where each site is truly heard (the anatomical truth; empty in schema 1.0 files).
+    sites_missed : tuple of str
+        Map sites whose ray missed the true surface (not in ``sites``).
+    anatomy : dict or None
+        The drawn rib cage (``Thorax.as_dict()``, plus ``sex_drawn``); None in 1.0 files.
 
     """
 
@@ -129,6 +140,9 @@ class GroundTruth:
     surface: SurfaceRef | None = None
     T_tool0_camera: Matrix | None = None
     session: dict[str, object] | None = None
+    acoustic_sites: tuple[AcousticSite, ...] = ()
+    sites_missed: tuple[str, ...] = ()
+    anatomy: dict[str, object] | None = None
 
     def site(self, name: str) -> TrueSite:
         """The true site called ``name``."""
@@ -137,6 +151,16 @@ class GroundTruth:
                 return s
         raise GroundTruthError(
             f"the ground truth has no site {name!r}; it has {[s.name for s in self.sites]}"
+        )
+
+    def acoustic_site(self, name: str) -> AcousticSite:
+        """The acoustic (anatomical) site called ``name``."""
+        for s in self.acoustic_sites:
+            if s.name == name:
+                return s
+        raise GroundTruthError(
+            f"the ground truth has no acoustic site {name!r}; it has "
+            f"{[s.name for s in self.acoustic_sites]} (files of schema 1.0 have none)"
         )
 
     def breathing_field(self) -> DisplacementField:
@@ -176,11 +200,8 @@ def compute_ground_truth(
     T_tool0_camera : array_like, shape (4, 4), optional
         The true hand-eye transform, if known already.
 
-    Raises
-    ------
-    GroundTruthError
-        If a site's ray misses the body (the map does not fit this body; use a map whose
-        lateral offsets suit it, or select fewer sites).
+    A map site whose ray misses the body (the map does not fit it) is left out of ``sites``
+    and named in ``sites_missed``; the acoustic truth exists for every body.
 
     """
     smap = site_map or builtin_site_map()
@@ -191,13 +212,8 @@ def compute_ground_truth(
         lm.nipple_left, lm.nipple_right, lm.navel, smap.sites, caster.cast,
         outward=placed.T_base_body[:3, 2],
     )  # fmt: skip
-    missed = [s.site.name for s in located if not s.hit]
-    if missed:
-        raise GroundTruthError(
-            f"site(s) {missed} of map {smap.name!r} miss the body surface (body "
-            f"{placed.body.params.source}, seed {placed.body.params.seed}); their offsets lie "
-            "beside this body: use a map that fits it or select other sites"
-        )
+    missed = tuple(s.site.name for s in located if not s.hit)
+    thorax, sex_drawn = thorax_of(placed.body.params)
     T_body_base = invert(placed.T_base_body)
     R = T_body_base[:3, :3]
     sites = tuple(
@@ -214,6 +230,7 @@ def compute_ground_truth(
             planar=s.planar,
         )
         for s in located
+        if s.hit
     )
     R_base_body = placed.T_base_body[:3, :3]
     normals_base = placed.body.landmark_normals.as_array() @ R_base_body.T
@@ -246,4 +263,7 @@ def compute_ground_truth(
         T_tool0_camera=None
         if T_tool0_camera is None
         else check_transform(T_tool0_camera, name="T_tool0_camera"),
+        acoustic_sites=acoustic_sites(placed, thorax),
+        sites_missed=missed,
+        anatomy={**thorax.as_dict(), "sex_drawn": sex_drawn},
     )

@@ -15,6 +15,7 @@ from formats.geometry import Matrix, check_transform
 from formats.schema_version import check_schema_version
 from formats.sitemap import BodyFrame
 from formats.topics import Frames
+from simulator.anatomy import AcousticSite
 from simulator.bodies.body import LANDMARK_NAMES, Landmarks
 from simulator.bodies.breathing import BreathingAnchors, BreathingParams
 from simulator.errors import SimulationError
@@ -23,7 +24,7 @@ from simulator.ground_truth.model import GroundTruth, GroundTruthError, SurfaceR
 FloatArray = npt.NDArray[np.float64]
 
 SCHEMA_NAME: Final = "auscult-ground-truth"
-SCHEMA_VERSION: Final = (1, 0)
+SCHEMA_VERSION: Final = (1, 1)
 """(major, minor). Readers refuse a newer major; a newer minor only adds optional keys."""
 
 
@@ -90,6 +91,22 @@ def ground_truth_to_dict(gt: GroundTruth) -> dict[str, object]:
         },
         "T_tool0_camera": None if gt.T_tool0_camera is None else _mat(gt.T_tool0_camera),
         "session": gt.session,
+        "sites_missed": list(gt.sites_missed),
+        "acoustic_sites": [
+            {
+                "name": a.name,
+                "position": _vec(a.position),
+                "normal": _vec(a.normal),
+                "area_radius_mm": a.area_radius_mm,
+                "position_body": _vec(a.position_body),
+                "normal_body": _vec(a.normal_body),
+                "ics": a.ics,
+                "chest_wall_mm": a.chest_wall_mm,
+                "source_depth_mm": a.source_depth_mm,
+            }
+            for a in gt.acoustic_sites
+        ],
+        "anatomy": gt.anatomy,
     }
 
 
@@ -191,6 +208,36 @@ def _sites(r: _Reader) -> tuple[TrueSite, ...]:
     return tuple(sites)
 
 
+def _entries(r: _Reader, key: str) -> list[tuple[str, dict[str, object]]]:
+    """``(where, object)`` of each entry of an optional list (absent: a 1.0 file)."""
+    raw = r.doc.get(key, [])
+    if not isinstance(raw, list) or not all(isinstance(e, dict) for e in raw):
+        raise GroundTruthError(f"{r.origin}: {key} must be a list of objects")
+    return [(f"{key}[{i}]", e) for i, e in enumerate(raw)]
+
+
+def _acoustic_sites(r: _Reader) -> tuple[AcousticSite, ...]:
+    out = []
+    for where, raw in _entries(r, "acoustic_sites"):
+        name, ics = r.get(raw, "name", where), r.get(raw, "ics", where)
+        if not isinstance(name, str) or not isinstance(ics, int):
+            raise GroundTruthError(f"{r.origin}: {where} needs a string name and an integer ics")
+        out.append(
+            AcousticSite(
+                name=name,
+                position=r.array(raw, "position", where, (3,)),
+                normal=r.array(raw, "normal", where, (3,)),
+                position_body=r.array(raw, "position_body", where, (3,)),
+                normal_body=r.array(raw, "normal_body", where, (3,)),
+                ics=ics,
+                chest_wall_mm=float(r.array(raw, "chest_wall_mm", where, ())),
+                source_depth_mm=float(r.array(raw, "source_depth_mm", where, ())),
+                area_radius_mm=float(r.array(raw, "area_radius_mm", where, ())),
+            )
+        )
+    return tuple(out)
+
+
 def _breathing(r: _Reader) -> tuple[BreathingParams | None, BreathingAnchors]:
     raw = r.get(r.doc, "breathing", "document")
     anchors_raw = r.table(r.doc, "breathing_anchors", "document")
@@ -240,6 +287,12 @@ def ground_truth_from_dict(doc: object, *, origin: str = "<dict>") -> GroundTrut
     if session is not None and not isinstance(session, dict):
         raise GroundTruthError(f"{origin}: session must be an object or null")
     hand_eye = d.get("T_tool0_camera")
+    missed = d.get("sites_missed", [])
+    anatomy = d.get("anatomy")
+    if not isinstance(missed, list) or not all(isinstance(m, str) for m in missed):
+        raise GroundTruthError(f"{origin}: sites_missed must be a list of site names")
+    if anatomy is not None and not isinstance(anatomy, dict):
+        raise GroundTruthError(f"{origin}: anatomy must be an object or null")
     return GroundTruth(
         body=r.table(d, "body", "document"),
         placement=r.table(d, "placement", "document"),
@@ -256,4 +309,7 @@ def ground_truth_from_dict(doc: object, *, origin: str = "<dict>") -> GroundTrut
         surface=_surface(r),
         T_tool0_camera=None if hand_eye is None else r.transform(d, "T_tool0_camera", "document"),
         session=session,
+        acoustic_sites=_acoustic_sites(r),
+        sites_missed=tuple(missed),
+        anatomy=anatomy,
     )

@@ -20,12 +20,15 @@ def _check(name: str, value: object, low: float, high: float) -> None:
 class StethoscopeSimConfig:
     """Heart sounds, how their SNR depends on placement and force, and the stream.
 
-    SNR (in the 25-400 Hz heart band) is ``best_snr_db`` on a true site within the good force
-    range, falls as a Gaussian of the distance to the nearest true site (``site_sigma_m``: 6 dB
-    down at 1.2 sigma), falls linearly in amplitude below ``good_force_n[0]`` down to nothing at
-    zero force (a diaphragm barely touching), and decays above ``good_force_n[1]`` with
-    ``overforce_scale_n`` (the diaphragm pressed too hard damps the sounds). Without contact only
-    noise is heard.
+    SNR (in the 25-400 Hz heart band) is ``best_snr_db`` at the best point of the reference
+    body (heart-sound gains of 1, :mod:`simulator.stethoscope.listening`) within the good force
+    range; where the chest piece is, and the body's chest wall, set the gains by the sound law
+    (``docs/anatomy-model.md``). The amplitude falls linearly below ``good_force_n[0]`` down to
+    nothing at zero force (a diaphragm barely touching), where muscle and contact rumble rises
+    instead (``contact_noise_rms`` at the lightest touch, none from ``good_force_n[0]`` on), and
+    decays above ``good_force_n[1]`` with ``overforce_scale_n`` (the diaphragm pressed too hard
+    damps the sounds). Breath sounds follow the breathing phase, ``breath_snr_db`` above the
+    noise in the heart band at full flow over a lung zone. Without contact only noise is heard.
     """
 
     host: str = "127.0.0.1"
@@ -35,11 +38,13 @@ class StethoscopeSimConfig:
     chunk_frames: int = 1024
     heart_rate_bpm: float = 72.0
     best_snr_db: float = 25.0
-    site_sigma_m: float = 0.025
     good_force_n: tuple[float, float] = (2.0, 8.0)
     overforce_scale_n: float = 6.0
     noise_rms: float = 200.0
-    """Broadband noise, in int16 counts (about -44 dBFS)."""
+    """Broadband room and electronic noise, in int16 counts (about -44 dBFS)."""
+    breath_snr_db: float = 10.0
+    contact_noise_rms: float = 300.0
+    """Muscle and contact rumble (below about 40 Hz) at the lightest touch, int16 counts."""
     seed: int = 0
     catch_up_chunks: int = 8
     """Chunks due while the host descheduled the server are rendered and sent late, up to this;
@@ -53,7 +58,6 @@ class StethoscopeSimConfig:
         _check("chunk_frames", self.chunk_frames, 16, 65536)
         _check("heart_rate_bpm", self.heart_rate_bpm, 30.0, 220.0)
         _check("best_snr_db", self.best_snr_db, -20.0, 80.0)
-        _check("site_sigma_m", self.site_sigma_m, 1e-4, 1.0)
         low, high = self.good_force_n
         if not 0.0 < low < high:
             raise ConfigError(
@@ -61,6 +65,8 @@ class StethoscopeSimConfig:
             )
         _check("overforce_scale_n", self.overforce_scale_n, 0.01, 1000.0)
         _check("noise_rms", self.noise_rms, 1.0, 10_000.0)
+        _check("breath_snr_db", self.breath_snr_db, -40.0, 60.0)
+        _check("contact_noise_rms", self.contact_noise_rms, 0.0, 10_000.0)
         _check("catch_up_chunks", self.catch_up_chunks, 0, 1000)
 
     @classmethod

@@ -4,8 +4,10 @@ Each sound is a short burst of a few damped low-frequency tones under a smooth e
 closure of the mitral and tricuspid valves) about 100 ms around 30-100 Hz, S2 (aortic and
 pulmonary) shorter and a little higher, about 0.7 of S1's amplitude. Systole (S1 to S2) lasts
 about 0.3 s at 60 bpm and shortens with the square root of the cycle length. Beat-to-beat
-jitter in timing, amplitude and pitch keeps the signal from being a pure loop. The output is
-scaled to unit RMS over a cycle, so a gain sets its level directly.
+jitter in timing, amplitude and pitch keeps the signal from being a pure loop. S1 and S2 come
+out as two signals, because each is loudest at its own valves' points on the chest
+(:mod:`simulator.anatomy.sources`); scaled together so that their sum has unit RMS over a
+cycle, so a gain sets the level directly.
 """
 
 from __future__ import annotations
@@ -50,9 +52,13 @@ class HeartSoundSynth:
         self.sample_rate_hz = sample_rate_hz
         self.heart_rate_bpm = heart_rate_bpm
         self._rng = rng
-        self._pending = np.zeros(0)
+        self._pending = np.zeros((2, 0))
         self._scale = 1.0
-        self._scale = 1.0 / self._cycle_rms()
+        cycles = np.concatenate([self._cycle() for _ in range(8)], axis=1)
+        self._scale = 1.0 / float(np.sqrt(np.mean(cycles.sum(axis=0) ** 2)))
+        power = np.mean(cycles**2, axis=1) * self._scale**2
+        self.power_share = (float(power[0]), float(power[1]))
+        """Mean power of S1 and S2 (their sum's is 1): how a gain on each sets the total."""
 
     @property
     def cycle_s(self) -> float:
@@ -60,29 +66,28 @@ class HeartSoundSynth:
         return 60.0 / self.heart_rate_bpm
 
     def _cycle(self) -> npt.NDArray[np.float64]:
+        """One cardiac cycle, shape (2, samples): S1's row, S2's row."""
         rate = self.sample_rate_hz
         rng = self._rng
         length = self.cycle_s * (1.0 + rng.normal(0.0, 0.02))
-        cycle = np.zeros(round(length * rate))
+        cycle = np.zeros((2, round(length * rate)))
         systole = 0.3 * math.sqrt(length) * (1.0 + rng.normal(0.0, 0.02))
-        for start, duration, tones, amplitude in (
-            (0.0, _S1_DURATION_S, _S1, 1.0),
-            (systole, _S2_DURATION_S, _S2, _S2_AMPLITUDE),
+        for row, (start, duration, tones, amplitude) in enumerate(
+            (
+                (0.0, _S1_DURATION_S, _S1, 1.0),
+                (systole, _S2_DURATION_S, _S2, _S2_AMPLITUDE),
+            )
         ):
             sound = _burst(duration, tones, 1.0 + rng.normal(0.0, 0.03), rate, rng)
             sound *= amplitude * (1.0 + rng.normal(0.0, 0.05))
             first = round(start * rate)
-            end = min(cycle.size, first + sound.size)
-            cycle[first:end] += sound[: end - first]
+            end = min(cycle.shape[1], first + sound.size)
+            cycle[row, first:end] += sound[: end - first]
         return cycle * self._scale
 
-    def _cycle_rms(self) -> float:
-        cycles = [self._cycle() for _ in range(8)]
-        return float(np.sqrt(np.mean(np.concatenate(cycles) ** 2)))
-
     def render(self, n: int) -> npt.NDArray[np.float64]:
-        """The next ``n`` samples (unit RMS on average)."""
-        while self._pending.size < n:
-            self._pending = np.concatenate([self._pending, self._cycle()])
-        out, self._pending = self._pending[:n], self._pending[n:]
+        """The next ``n`` samples of S1 and S2, shape (2, n) (their sum: unit RMS on average)."""
+        while self._pending.shape[1] < n:
+            self._pending = np.concatenate([self._pending, self._cycle()], axis=1)
+        out, self._pending = self._pending[:, :n], self._pending[:, n:]
         return out

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from formats.geometry import invert, make_transform, transform_points
+from simulator.anatomy import SoundSources
 from simulator.bodies import BreathingField, PlacedBody, make_body, place_body
 from simulator.bodies.torso_mesh import MeshResolution
 from simulator.errors import SimulationError
@@ -54,6 +55,10 @@ class Patient:
         True sites at rest, ``base``.
     site_amplitude_m : ndarray, shape (S, 3)
         Their breathing displacement at full inspiration (``w = 1``), ``base``.
+    acoustic_rest_m, acoustic_amplitude_m : ndarray, shape (A, 3)
+        The same for the acoustic sites (``ground_truth.acoustic_sites`` order).
+    sound : SoundSources
+        The sources under the acoustic sites: what the stethoscope hears where.
 
     """
 
@@ -63,6 +68,9 @@ class Patient:
     site_names: tuple[str, ...]
     site_rest_m: FloatArray
     site_amplitude_m: FloatArray
+    acoustic_rest_m: FloatArray
+    acoustic_amplitude_m: FloatArray
+    sound: SoundSources
 
     @property
     def breathing(self) -> BreathingField | None:
@@ -87,6 +95,11 @@ class Patient:
     def sites_at(self, waveform: float) -> FloatArray:
         """True site positions (S, 3) in ``base`` at breathing waveform ``waveform``."""
         out: FloatArray = self.site_rest_m + waveform * self.site_amplitude_m
+        return out
+
+    def acoustic_sites_at(self, waveform: float) -> FloatArray:
+        """Acoustic site positions (A, 3) in ``base`` at breathing waveform ``waveform``."""
+        out: FloatArray = self.acoustic_rest_m + waveform * self.acoustic_amplitude_m
         return out
 
     def shifted(self, offset_m: npt.ArrayLike) -> Patient:
@@ -165,6 +178,7 @@ def shift_placed_body(placed: PlacedBody, offset_m: FloatArray) -> PlacedBody:
 def _make_patient(placed: PlacedBody, shift_m: FloatArray) -> Patient:
     gt = compute_ground_truth(placed)
     rest = np.stack([s.position for s in gt.sites]) if gt.sites else np.zeros((0, 3))
+    acoustic = np.stack([s.position for s in gt.acoustic_sites])
     patient = Patient(
         placed=placed,
         ground_truth=gt,
@@ -172,8 +186,15 @@ def _make_patient(placed: PlacedBody, shift_m: FloatArray) -> Patient:
         site_names=tuple(s.name for s in gt.sites),
         site_rest_m=rest,
         site_amplitude_m=np.zeros_like(rest),
+        acoustic_rest_m=acoustic,
+        acoustic_amplitude_m=np.zeros_like(acoustic),
+        sound=SoundSources.of(gt.acoustic_sites),
     )
-    return replace(patient, site_amplitude_m=patient.amplitude_m(rest))
+    return replace(
+        patient,
+        site_amplitude_m=patient.amplitude_m(rest),
+        acoustic_amplitude_m=patient.amplitude_m(acoustic),
+    )
 
 
 def build_patient(config: BodySimConfig) -> Patient:

@@ -5,7 +5,9 @@ Each tick (500 Hz by default, paced by ``rig.pacing.RateLoop``):
 1. the UR controller steps (motion, program, safety) and streams its RTDE state;
 2. the stethoscope's resting tip and axis follow from the flange pose
    (``FK(q) @ T_tool0_stethoscope``); :class:`~simulator.world.contact.SurfaceProbe` gives the
-   free gap to the breathing body along the axis, and the distance to the nearest true site;
+   free gap to the breathing body along the axis, the distance to the nearest map site, and
+   what the stethoscope hears at the touch point (the body's acoustic sites and their sound
+   sources, ``simulator.anatomy``, moved by breathing; breath sounds from the waveform's rate);
 3. the end-effector steps (servo motion, springs in series with tissue) and every device server
    reads the one contact force it produces: the F/T wrench (plus the payload's weight from the
    tool's orientation), the distance sensor's voltage, the servo's load, the stethoscope's SNR;
@@ -98,6 +100,7 @@ class World:
         )
         """Swapped as one reference on a shift, so a tick never mixes two patients."""
         self.time_s = 0.0
+        self._last_waveform: float | None = None
         self._shift_lock = threading.Lock()
         self._record: TickRecord | None = None
         self.loop_stats: LoopStats | None = None
@@ -197,11 +200,15 @@ class World:
         tip, axis = T_tip[:3, 3], T_tip[:3, 2]
         surface = probe.probe(tip, axis, waveform)
         nearest, distance = self._nearest_site(patient, surface.point_m, waveform)
+        rate = 0.0 if self._last_waveform is None else (waveform - self._last_waveform) / dt
+        self._last_waveform = waveform
+        heard = np.linalg.norm(patient.acoustic_sites_at(waveform) - surface.point_m, axis=1)
+        listening = patient.sound.listening(heard, rate)
         gravity = None
         if self.config.gravity_on_netft:
             R_base_netft = T_tool0[:3, :3] @ mount.T_tool0_netft[:3, :3]
             gravity = R_base_netft.T @ _DOWN
-        state = ee.tick(dt, surface.gap_m, site_distance_m=distance, gravity_netft=gravity)
+        state = ee.tick(dt, surface.gap_m, listening=listening, gravity_netft=gravity)
         force = -state.contact_force_n * axis  # the body pushes back along the tool axis
         torque = _cross(surface.point_m - p_tcp, force) if state.in_contact else np.zeros(3)
         wrench = np.concatenate([force, torque])

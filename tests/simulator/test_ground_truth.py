@@ -207,7 +207,7 @@ def test_malformed_documents_name_what_is_wrong(truth: GroundTruth) -> None:
     ground_truth_from_dict({**good, "schema_version": [1, 7], "added_later": 1})
 
 
-def test_a_map_site_beside_the_body_is_an_error_not_a_guess(placed: PlacedBody) -> None:
+def test_a_map_site_beside_the_body_is_flagged_not_guessed(placed: PlacedBody) -> None:
     text = """format_version = 1
 [map]
 name = "wide"
@@ -220,8 +220,13 @@ tolerance_mm = 20.0
 reference = "beside any chest"
 source = "test"
 """
-    with pytest.raises(GroundTruthError, match=r"site\(s\) \['far_left'\] of map 'wide' miss"):
-        compute_ground_truth(placed, parse_site_map(text))
+    gt = compute_ground_truth(placed, parse_site_map(text))
+    # The map misses this body: the pipeline's problem (no map site), not the world's refusal.
+    assert gt.sites == ()
+    assert gt.sites_missed == ("far_left",)
+    assert len(gt.acoustic_sites) == 11
+    with pytest.raises(GroundTruthError, match="no site 'far_left'"):
+        gt.site("far_left")
 
 
 def test_a_different_breathing_is_recorded(placed: PlacedBody) -> None:

@@ -1,4 +1,4 @@
-"""Virtual stethoscope: SNR against placement and force, and the stream through our driver."""
+"""Virtual stethoscope: SNR against placement and force, noise sources, and the stream."""
 
 import math
 import time
@@ -12,7 +12,9 @@ from rig.stethoscope.driver import Stethoscope
 from rig.stethoscope.quality import FLOOR_DB, estimate_snr_db
 from simulator.stethoscope.config import StethoscopeSimConfig
 from simulator.stethoscope.heart import HeartSoundSynth
-from simulator.stethoscope.model import StethoscopeModel, force_gain, site_gain
+from simulator.anatomy.sound import relative_amplitude
+from simulator.stethoscope.listening import Listening, breath_flow
+from simulator.stethoscope.model import StethoscopeModel, contact_noise_share, force_gain
 from simulator.stethoscope.server import StethoscopeServer
 
 RATE = 44100
@@ -21,7 +23,7 @@ RATE = 44100
 def heard(
     model: StethoscopeModel, force_n: float, distance_m: float, seconds: float = 3.0
 ) -> float:
-    model.set_contact(force_n, distance_m)
+    model.set_contact(force_n, Listening.at(distance_m))
     model.render(1024)  # let the gain ramp settle, as the first chunk after a move would
     return estimate_snr_db(model.render(round(seconds * RATE)), RATE)
 
@@ -32,16 +34,32 @@ def test_gains() -> None:
     assert force_gain(1.0, good, 6.0) == 0.5
     assert force_gain(5.0, good, 6.0) == 1.0
     assert force_gain(14.0, good, 6.0) == pytest.approx(math.exp(-1.0))
-    assert site_gain(0.0, 0.025) == 1.0
-    assert site_gain(0.025, 0.025) == pytest.approx(math.exp(-0.5))
+    assert contact_noise_share(0.0, good) == 0.0  # off the skin: no rumble
+    assert contact_noise_share(0.5, good) == 0.75
+    assert contact_noise_share(2.0, good) == 0.0
+    assert Listening.at(0.0).s1_gain == pytest.approx(1.0)  # the reference body's best point
+    assert breath_flow(0.0) == 0.0
+    assert breath_flow(5.0) == 1.0
+    assert breath_flow(-5.0) == 0.5  # breathing out: softer
 
 
-def test_snr_falls_with_distance_from_the_site() -> None:
+def test_snr_falls_with_distance_from_the_source_by_the_sound_law() -> None:
     model = StethoscopeModel(StethoscopeSimConfig(seed=11))
-    snrs = [heard(model, 5.0, d) for d in (0.0, 0.02, 0.035, 0.05, 0.06)]
+    distances = (0.0, 0.02, 0.04, 0.06, 0.09)
+    snrs = [heard(model, 5.0, d) for d in distances]
     assert snrs == sorted(snrs, reverse=True)
-    assert snrs[0] == pytest.approx(25.0, abs=1.5)  # the configured best, at the site
-    assert snrs[-1] < 3.0
+    assert snrs[0] == pytest.approx(25.0, abs=1.5)  # the configured best, over the source
+    for d, snr in zip(distances, snrs, strict=True):
+        law = 25.0 + 20 * math.log10(float(relative_amplitude(1000 * d, 15.0, 42.0)))
+        assert snr == pytest.approx(law, abs=1.5)
+    assert snrs[-1] < 12.0  # 90 mm away: more than 13 dB down
+
+
+def test_thicker_chest_wall_is_quieter() -> None:
+    # The same source under 42 mm and 70 mm of chest wall: spreading and tissue loss.
+    thin, thick = (float(relative_amplitude(0.0, 15.0, w)) for w in (42.0, 70.0))
+    assert thin == pytest.approx(1.0)
+    assert 20 * math.log10(thick) == pytest.approx(-3.47 - 2.8, abs=0.05)
 
 
 def test_snr_falls_outside_the_good_force_range() -> None:
@@ -65,7 +83,7 @@ def test_no_contact_is_noise_only() -> None:
 
 def test_heart_energy_is_mostly_below_a_few_hundred_hertz() -> None:
     synth = HeartSoundSynth(RATE, 72.0, np.random.default_rng(14))
-    x = synth.render(4 * RATE)
+    x = synth.render(4 * RATE).sum(axis=0)
     spectrum = np.abs(np.fft.rfft(x)) ** 2
     freqs = np.fft.rfftfreq(x.size, 1 / RATE)
     assert spectrum[freqs < 200].sum() / spectrum.sum() > 0.9
@@ -84,7 +102,7 @@ def test_driver_records_contiguous_audio_from_the_server(
     stream: tuple[StethoscopeModel, StethoscopeServer],
 ) -> None:
     model, server = stream
-    model.set_contact(5.0, 0.0)
+    model.set_contact(5.0, Listening.at(0.0))
     config = StethoscopeConfig(backend="sim", port=server.port)
     with Stethoscope(config) as steth:
         started = time.monotonic_ns()
