@@ -57,9 +57,10 @@ PITCH_TAPER: Final = (1.04, 1.02, 1.0, 0.98, 0.96)
 STERNUM_WIDTH_MM: Final = {Sex.MALE: (26.0, 2.5), Sex.FEMALE: (24.0, 2.5)}
 """*Chosen*: sternum width at the ICS used for auscultation, mean and SD (the map's 25.99 mm for
 men has no traced source; women a little narrower)."""
-DROP_PER_ICS_MM: Final = 3.0
+DROP_PER_ICS_MM: Final = 1.5
 """*Chosen*: how much lower an ICS lies at the midclavicular line than at the sternal border,
-per space below the 2nd (the lower costal cartilages rise towards the sternum)."""
+per space below the 2nd (the lower costal cartilages rise towards the sternum); linear from
+the sternal border to the MCL, constant beyond it."""
 BMI_POPULATION: Final = (26.0, 4.5)
 """*Chosen*: adult BMI mean and SD (the CT cohort's mean; a general-population spread)."""
 BMI_RANGE: Final = (16.0, 50.0)
@@ -152,7 +153,7 @@ class Thorax:
         at_sternum = float(np.interp(level, 1.5 + np.arange(notches.size), notches))
         border = self.sternum_width_mm / 2.0
         lateral = max(0.0, abs(lateral_mm) - border) / (self.mcl_mm - border)
-        return at_sternum + DROP_PER_ICS_MM * (level - 2.0) * min(lateral, 1.5)
+        return at_sternum + DROP_PER_ICS_MM * (level - 2.0) * min(lateral, 1.0)
 
     def ics_sternal_mm(self) -> tuple[float, ...]:
         """Depths of the 2nd to 6th ICS at the sternal border."""

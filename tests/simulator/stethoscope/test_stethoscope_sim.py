@@ -10,9 +10,9 @@ import pytest
 from rig.stethoscope.config import StethoscopeConfig
 from rig.stethoscope.driver import Stethoscope
 from rig.stethoscope.quality import FLOOR_DB, estimate_snr_db
+from simulator.anatomy.sound import relative_amplitude
 from simulator.stethoscope.config import StethoscopeSimConfig
 from simulator.stethoscope.heart import HeartSoundSynth
-from simulator.anatomy.sound import relative_amplitude
 from simulator.stethoscope.listening import Listening, breath_flow
 from simulator.stethoscope.model import StethoscopeModel, contact_noise_share, force_gain
 from simulator.stethoscope.server import StethoscopeServer
