@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from formats.geometry import invert, make_transform, transform_points
-from simulator.anatomy import SoundSources
+from simulator.anatomy.sources import SoundSources
 from simulator.bodies import BreathingField, PlacedBody, make_body, place_body
 from simulator.bodies.torso_mesh import MeshResolution
 from simulator.errors import SimulationError

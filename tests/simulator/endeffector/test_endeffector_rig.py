@@ -31,6 +31,7 @@ from simulator.endeffector.rig import EndEffectorRig
 from simulator.mightyzap.config import MightyZapSimConfig
 from simulator.netft.config import NetFTSimConfig
 from simulator.stethoscope.config import StethoscopeSimConfig
+from simulator.stethoscope.listening import Listening
 
 K_EQ = 900.0 * 3000.0 / 3900.0  # N/m: springs in series with the default tissue
 _counter = itertools.count(1)
@@ -54,7 +55,7 @@ class Ticking:
         loop = RateLoop(500.0, name="test-world")
         while not self._stop.is_set():
             loop.sleep()
-            self.rig.tick(0.002, self.gap_m, site_distance_m=0.0)
+            self.rig.tick(0.002, self.gap_m, listening=Listening.at(0.0))
 
     def __enter__(self) -> Self:
         self.rig.start()
