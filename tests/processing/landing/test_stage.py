@@ -133,3 +133,8 @@ def test_cli_folder_in_parallel_with_a_broken_session(session_dir: Path, tmp_pat
     section = json.loads((root / "a" / "processed" / "evaluation.json").read_text())["landing"]
     assert len(section["sites"]) == 5
     assert section["mean_error_mm"] < 5.0
+    # Beside it, the clinical error: to where the sounds truly are (the map's error included).
+    assert [s["name"] for s in section["acoustic"]["sites"]] == [
+        s["name"] for s in section["sites"]
+    ]
+    assert section["acoustic"]["mean_error_mm"] > section["mean_error_mm"]
