@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from statistics import NormalDist
 from typing import Final
 
 import numpy as np
 
-from simulator.bodies.anthropometry import Sex, shipped_statistics
+from simulator.bodies.anthropometry import COLUMNS, Sex, shipped_statistics
 
 # --- published figures (anatomy.md, "Inter-subject variability") -------------------------------
 
@@ -92,8 +93,10 @@ TRICUSPID_ICS: Final = {4: 0.5, 5: 0.5}
 AXILLARY_BEYOND_MCL_MM: Final = 30.0
 """~ anterior axillary line lateral of the MCL: the 30 mm band of Zobec Logar 2011."""
 
-_FEMALE_NIPPLE_MEAN: Final = 5.5 - FEMALE_NIPPLE_SD * 0.151
-"""Mean level with P(level >= 5.5) = 0.44 (the standard normal's 56 % quantile is 0.151)."""
+_FEMALE_NIPPLE_MEAN: Final = 5.5 - FEMALE_NIPPLE_SD * NormalDist().inv_cdf(
+    1.0 - NIPPLE_LOW_SHARE_FEMALE
+)
+"""Mean level with P(level >= 5.5) = 0.44: about 5.38."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -204,14 +207,17 @@ def draw_thorax(sex: Sex | str, rng: np.random.Generator, covariates: Covariates
     """One body's rib cage, drawn from the published statistics (see the module notes)."""
     s = Sex(sex)
     stats = shipped_statistics()[s]
-    stature_mean, stature_sd = float(stats.mean[0]), float(stats.std[0])
+    i_stature, i_waist = COLUMNS.index("stature"), COLUMNS.index("waist_circumference")
+    stature_mean, stature_sd = float(stats.mean[i_stature]), float(stats.std[i_stature])
     stature = covariates.stature_mm
     if stature is None:
         stature = stature_mean + stature_sd * float(rng.standard_normal())
     z_stature = (stature - stature_mean) / stature_sd
     waist = covariates.waist_circumference_mm
     z_waist = (
-        float(rng.standard_normal()) if waist is None else (waist - stats.mean[8]) / stats.std[8]
+        float(rng.standard_normal())
+        if waist is None
+        else (waist - stats.mean[i_waist]) / stats.std[i_waist]
     )
     bmi = float(
         np.clip(_normal(rng, BMI_POPULATION, float(z_waist), WAIST_BMI_CORRELATION), *BMI_RANGE)
