@@ -81,7 +81,7 @@ APPROVAL: Final = DocumentSchema(
     version_key="format_version",
 )
 """``approval.json``, the clinician's signed approval."""
-GROUND_TRUTH: Final = DocumentSchema("auscult-ground-truth", (1, 0), "ground-truth")
+GROUND_TRUTH: Final = DocumentSchema("auscult-ground-truth", (1, 1), "ground-truth")
 """``ground_truth.json`` of a simulated session (``docs/ground-truth.md``)."""
 READY_FILE: Final = DocumentSchema("auscult-virtual-rig", (1, 0), "virtual-rig ready-file")
 """What ``auscult sim up --ready-file`` writes."""

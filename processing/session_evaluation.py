@@ -44,8 +44,12 @@ class LandingTruth:
     """The true sites (position, outward normal), landmarks and body frame, in ``base``."""
 
     sites: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]
+    """The map applied to the true landmarks: the best the pipeline can reach."""
     landmarks: dict[str, npt.NDArray[np.float64]]
     frame: BodyFrame
+    acoustic_sites: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] | None = None
+    """Where each sound is truly heard (ground truth 1.1), or ``None`` when not known. The error
+    to these is the clinical error: the pipeline's error plus the map's own."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -64,6 +68,8 @@ class SessionEvaluation:
     registration: RegistrationEvaluation
     landing: LandingEvaluation | None
     """``None`` when the landing stage has not run (``landing_skipped`` says why)."""
+    acoustic: LandingEvaluation | None
+    """The same targets against the acoustic sites, when the truth has them."""
     landing_skipped: str | None
     path: Path
 
@@ -90,14 +96,24 @@ def _registration(session: Path, processed: Path, truth: Truth) -> tuple[str, An
     return record.mode, ev
 
 
-def _landing(processed: Path, truth: LandingTruth) -> LandingEvaluation:
+def _landing(
+    processed: Path, truth: LandingTruth
+) -> tuple[LandingEvaluation, LandingEvaluation | None]:
+    """The landing error to the map's sites and, when known, to the acoustic sites."""
     try:
         targets = load_targets(processed / TARGETS_FILE)
     except TargetsError as err:
         raise ProcessingError(f"{err}; run auscult process SESSION first") from err
-    return evaluate_landing(
-        targets, true_sites=truth.sites, true_landmarks=truth.landmarks, true_frame=truth.frame
+    pipeline, clinical = (
+        None
+        if sites is None
+        else evaluate_landing(
+            targets, true_sites=sites, true_landmarks=truth.landmarks, true_frame=truth.frame
+        )
+        for sites in (truth.sites, truth.acoustic_sites)
     )
+    assert pipeline is not None  # the map's sites are always given
+    return pipeline, clinical
 
 
 def evaluate_session(
@@ -118,10 +134,17 @@ def evaluate_session(
         }
     }
     landing: LandingEvaluation | None = None
+    acoustic: LandingEvaluation | None = None
     skipped: str | None = None
     try:
-        landing = _landing(processed, truth.landing)
+        landing, acoustic = _landing(processed, truth.landing)
         sections["landing"] = landing.as_dict()
+        if acoustic is not None:
+            sections["landing"]["acoustic"] = {
+                k: v
+                for k, v in acoustic.as_dict().items()
+                if k in ("sites", "mean_error_mm", "coverage")
+            }
     except ProcessingError as err:  # that stage has not been run (yet): say so, go on
         skipped = str(err)
         sections["landing"] = {"skipped": skipped}
@@ -136,6 +159,7 @@ def evaluate_session(
         mode=mode,
         registration=registration,
         landing=landing,
+        acoustic=acoustic,
         landing_skipped=skipped,
         path=processed / EVALUATION_FILE,
     )

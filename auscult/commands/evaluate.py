@@ -70,21 +70,28 @@ def print_registration_evaluation(ev: RegistrationEvaluation, mode: str) -> None
         console.print(f"note: {note}", highlight=False)
 
 
-def print_landing_evaluation(ev: LandingEvaluation) -> None:
-    """Tables of the site and landmark errors."""
+def print_landing_evaluation(ev: LandingEvaluation, acoustic: LandingEvaluation | None) -> None:
+    """Tables of the site and landmark errors, and the error to the acoustic sites if known.
+
+    The error is to the map's sites on the true landmarks (the pipeline's error); the column
+    "acoustic" is the 3-D error to where each sound is truly heard (the clinical error).
+    """
     from rich.table import Table
 
     table = Table(title="landing error against the truth (mm, at rest)", title_justify="left")
-    for col in ("site", "3-D", "tangential", "normal", "up", "across", "95 % radius", "inside"):
+    columns = ["site", "3-D", "tangential", "normal", "up", "across", "95 % radius", "inside"]
+    for col in [*columns, "acoustic"] if acoustic else columns:
         table.add_column(col, justify="left" if col == "site" else "right")
+    clinical = {s.name: s.error_mm for s in acoustic.sites} if acoustic else {}
     for s in ev.sites:
-        table.add_row(
+        row = [
             s.name, _fmt(s.error_mm, 1), _fmt(s.tangential_mm, 1), _fmt(s.normal_mm, 1),
             _fmt(s.up_mm, 1), _fmt(s.across_mm, 1), _fmt(s.uncertainty_95_mm, 1),
             "yes" if s.covered else "NO",
-        )  # fmt: skip
+        ]  # fmt: skip
+        table.add_row(*row, *([_fmt(clinical.get(s.name, math.nan), 1)] if acoustic else []))
     for name in ev.unplaced:
-        table.add_row(name, "-", "-", "-", "-", "-", "-", "unplaced")
+        table.add_row(name, "-", "-", "-", "-", "-", "-", "unplaced", *(["-"] if acoustic else []))
     console.print(table)
     lm = Table(title="landmark error (mm, true body frame)", title_justify="left")
     for col in ("landmark", "3-D", "up", "across", "anterior"):
@@ -101,6 +108,12 @@ def print_landing_evaluation(ev: LandingEvaluation) -> None:
         + ("; the targets need review" if ev.needs_review else ""),
         highlight=False,
     )
+    if acoustic is not None:
+        console.print(
+            f"to the acoustic sites (clinical error): mean {_fmt(acoustic.mean_error_mm, 1)} mm; "
+            f"95 % radius holds them for {_fmt(100 * acoustic.coverage, 0)} %",
+            highlight=False,
+        )
 
 
 def evaluate_command(
@@ -125,7 +138,7 @@ def evaluate_command(
     )
     print_registration_evaluation(result.registration, result.mode)
     if result.landing is not None:
-        print_landing_evaluation(result.landing)
+        print_landing_evaluation(result.landing, result.acoustic)
     else:
         console.print(f"landing: skipped ({result.landing_skipped})", highlight=False)
     console.print(f"wrote {result.path}", highlight=False)

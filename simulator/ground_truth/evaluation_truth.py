@@ -55,5 +55,6 @@ def session_truth(gt: GroundTruth, directory: Path) -> SessionTruth:
             frame=BodyFrame(
                 origin=frame.origin, across=frame.across, up=frame.up, anterior=frame.anterior
             ),
+            acoustic_sites={a.name: (a.position, a.normal) for a in gt.acoustic_sites} or None,
         ),
     )
