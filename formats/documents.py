@@ -67,6 +67,8 @@ class DocumentSchema:
 
 TARGETS: Final = DocumentSchema("auscult-targets", (1, 0), "targets")
 """``processed/targets.json`` and its revisions (``docs/targets-format.md``)."""
+LANDMARKS: Final = DocumentSchema("auscult-landmarks", (1, 0), "landmarks")
+"""``processed/landmarks.json``: the detected landmarks (``docs/targets-format.md``)."""
 REGISTRATION: Final = DocumentSchema("auscult-registration", (1, 0), "registration")
 """``processed/registration.json``."""
 EVALUATION: Final = DocumentSchema("auscult-evaluation", (1, 0), "evaluation")

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from formats.documents import LANDMARKS
 from formats.session_folder import SESSION_FILE
 from formats.targets import (
     LANDMARK_NAMES,
@@ -32,9 +33,6 @@ if TYPE_CHECKING:
     from formats.sitemap import SiteMap
     from processing.landing.run import LandingOutcome
     from processing.landmarks.model import Detection, LandmarkEstimate
-
-LANDMARKS_SCHEMA = "auscult-landmarks"
-LANDMARKS_SCHEMA_VERSION = (1, 0)
 
 
 def _vec(v: object) -> list[float]:
@@ -172,8 +170,7 @@ def landmarks_document(outcome: LandingOutcome, *, session_sha256: str) -> dict[
     """The ``landmarks.json`` document (schema ``auscult-landmarks`` 1.0)."""
     lm = outcome.landmarks
     return {
-        "schema": LANDMARKS_SCHEMA,
-        "schema_version": list(LANDMARKS_SCHEMA_VERSION),
+        **LANDMARKS.header(),
         "frame": "base",
         "units": "m",
         "session_sha256": session_sha256,

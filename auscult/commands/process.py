@@ -22,7 +22,6 @@ from auscult.commands.process_landing import (
     run_folder,
     run_landing_stage,
 )
-from formats.config import load_toml
 from formats.console import console, err_console, lazy_progress_bar
 from formats.errors import AuscultError
 from formats.session_folder import SessionFolder
@@ -57,6 +56,7 @@ STAGES: dict[str, Callable[[StageOptions], None]] = {}
 
 def rig_calibration(rig: Path) -> CalibrationOverride:
     """``T_tool0_camera`` from a rig config's ``[calibration]`` table."""
+    from formats.config import load_toml
     from processing.registration.stage import CalibrationOverride
     from rig.config import calibration_from_toml
 
