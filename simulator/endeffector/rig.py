@@ -14,8 +14,7 @@ it against a fixed (optionally breathing) surface.
 
 from __future__ import annotations
 
-import math
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 from simulator.daq.server import DaqServer
 from simulator.endeffector.physics import EndEffectorModel
