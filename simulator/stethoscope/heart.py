@@ -13,6 +13,7 @@ cycle, so a gain sets the level directly.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -43,6 +44,28 @@ def _burst(
     return np.asarray(envelope * out, dtype=np.float64)
 
 
+@dataclass(frozen=True, kw_only=True)
+class HeartCycle:
+    """One cardiac cycle and where its sounds truly lie: the timing truth of what is rendered.
+
+    Sample indices from the cycle's first sample, each end exclusive (a burst's nominal end, cut
+    at the cycle's end). S1 starts the cycle.
+
+    Attributes
+    ----------
+    sounds : ndarray, shape (2, samples)
+        S1's row and S2's row, scaled as :meth:`HeartSoundSynth.render` gives them.
+    s1_end, s2_start, s2_end : int
+        S1's end, S2's start and end.
+
+    """
+
+    sounds: npt.NDArray[np.float64]
+    s1_end: int
+    s2_start: int
+    s2_end: int
+
+
 class HeartSoundSynth:
     """An endless heart-sound signal, rendered block by block."""
 
@@ -54,7 +77,7 @@ class HeartSoundSynth:
         self._rng = rng
         self._pending = np.zeros((2, 0))
         self._scale = 1.0
-        cycles = np.concatenate([self._cycle() for _ in range(8)], axis=1)
+        cycles = np.concatenate([self.cycle().sounds for _ in range(8)], axis=1)
         self._scale = 1.0 / float(np.sqrt(np.mean(cycles.sum(axis=0) ** 2)))
         power = np.mean(cycles**2, axis=1) * self._scale**2
         self.power_share = (float(power[0]), float(power[1]))
@@ -65,13 +88,18 @@ class HeartSoundSynth:
         """Mean cardiac cycle length."""
         return 60.0 / self.heart_rate_bpm
 
-    def _cycle(self) -> npt.NDArray[np.float64]:
-        """One cardiac cycle, shape (2, samples): S1's row, S2's row."""
+    def cycle(self) -> HeartCycle:
+        """The next cardiac cycle with its sounds' true timing, as :meth:`render` draws them.
+
+        For clips whose beats must be known to the sample (the sound-quality tests); rendering
+        cycle by cycle gives the same signal as :meth:`render` from a synth seeded alike.
+        """
         rate = self.sample_rate_hz
         rng = self._rng
         length = self.cycle_s * (1.0 + rng.normal(0.0, 0.02))
         cycle = np.zeros((2, round(length * rate)))
         systole = 0.3 * math.sqrt(length) * (1.0 + rng.normal(0.0, 0.02))
+        bounds = []
         for row, (start, duration, tones, amplitude) in enumerate(
             (
                 (0.0, _S1_DURATION_S, _S1, 1.0),
@@ -83,11 +111,15 @@ class HeartSoundSynth:
             first = round(start * rate)
             end = min(cycle.shape[1], first + sound.size)
             cycle[row, first:end] += sound[: end - first]
-        return cycle * self._scale
+            bounds.append((first, end))
+        (_, s1_end), (s2_start, s2_end) = bounds
+        return HeartCycle(
+            sounds=cycle * self._scale, s1_end=s1_end, s2_start=s2_start, s2_end=s2_end
+        )
 
     def render(self, n: int) -> npt.NDArray[np.float64]:
         """The next ``n`` samples of S1 and S2, shape (2, n) (their sum: unit RMS on average)."""
         while self._pending.shape[1] < n:
-            self._pending = np.concatenate([self._pending, self._cycle()], axis=1)
+            self._pending = np.concatenate([self._pending, self.cycle().sounds], axis=1)
         out, self._pending = self._pending[:, :n], self._pending[:, n:]
         return out

@@ -1,13 +1,15 @@
 """Clips with known truth for the sound-quality tests: the virtual stethoscope's heart sounds.
 
 Heart sounds come from the simulator's generator (``simulator.stethoscope.heart``), rendered
-cycle by cycle so that every S1 and S2 onset and offset is known to the sample; white noise is
+cycle by cycle (:meth:`~simulator.stethoscope.heart.HeartSoundSynth.cycle`) so that every S1
+and S2 onset and offset is known to the sample, S1 and S2 at a chest point's gains; white noise is
 added at an exact in-band SNR (the same band-pass filter applied to the heart signal and to the
 noise alone). Noise, no-contact, rubbing and breath clips are made here too.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -16,12 +18,18 @@ import numpy.typing as npt
 from scipy import signal
 
 from processing.sound.envelope import HEART_BAND_HZ
-from simulator.stethoscope import heart
+from simulator.anatomy.sources import SoundSources
+from simulator.bodies import make_body, place_body
+from simulator.bodies.torso_mesh import MeshResolution
+from simulator.ground_truth import compute_ground_truth
 from simulator.stethoscope.heart import HeartSoundSynth
+from simulator.stethoscope.listening import Listening
 
 RATE = 44100
 NOISE_RMS = 200.0
 """The virtual stethoscope's default broadband noise (int16 counts)."""
+EQUAL = Listening(s1_gain=1.0, s2_gain=1.0)
+"""S1 and S2 at the generator's own ratio, as the body-less :meth:`Listening.at` gives them."""
 
 
 @dataclass(frozen=True)
@@ -44,46 +52,36 @@ def heart_clip(
     bpm: float,
     snr_db: float,
     seconds: float = 5.0,
-    s2_amplitude: float | None = None,
+    listening: Listening = EQUAL,
 ) -> HeartClip:
     """A clip starting at a random phase, heart sounds at exactly ``snr_db`` in 25-400 Hz.
 
-    ``s2_amplitude`` replaces the generator's S2/S1 amplitude ratio (0.7) to make S2 dominate,
-    as it does at the aortic and pulmonary sites.
+    ``listening`` gives S1's and S2's gains, as the anatomy does at a point of the chest
+    (``simulator.anatomy.sources``); only their ratio matters, the sum being scaled to the SNR.
     """
     rng = np.random.default_rng(seed)
-    saved = heart._S2_AMPLITUDE
-    if s2_amplitude is not None:
-        heart._S2_AMPLITUDE = s2_amplitude
-    try:
-        synth = HeartSoundSynth(RATE, bpm, rng)
-        n = round(seconds * RATE)
-        start = int(rng.integers(round(synth.cycle_s * RATE)))
-        cycles: list[npt.NDArray[np.float64]] = []
-        while sum(c.size for c in cycles) < start + n:
-            cycles.append(synth._cycle())
-    finally:
-        heart._S2_AMPLITUDE = saved
-    s1_on, s2_on = [], []
+    synth = HeartSoundSynth(RATE, bpm, rng)
+    n = round(seconds * RATE)
+    start = int(rng.integers(round(synth.cycle_s * RATE)))
+    parts: list[npt.NDArray[np.float64]] = []
+    bounds: list[tuple[int, int, int, int]] = []
     offset = 0
-    s1_samples = round(heart._S1_DURATION_S * RATE)
-    for cycle in cycles:
-        s1_on.append(offset)
-        s2_on.append(offset + s1_samples + int(np.flatnonzero(cycle[s1_samples:])[0]) - 1)
-        offset += cycle.size
-    clean = np.concatenate(cycles)[start : start + n]
+    while offset < start + n:
+        cycle = synth.cycle()
+        s1, s2 = cycle.sounds
+        parts.append(listening.s1_gain * s1 + listening.s2_gain * s2)
+        bounds.append(
+            (offset, offset + cycle.s1_end, offset + cycle.s2_start, offset + cycle.s2_end)
+        )
+        offset += s1.size
+    clean = np.concatenate(parts)[start : start + n]
     noise = rng.normal(0.0, NOISE_RMS, n)
     scale = math.sqrt(band_power(noise) * 10 ** (snr_db / 10) / band_power(clean))
     samples = np.clip(np.rint(scale * clean + noise), -32768, 32767).astype(np.int16)
-
-    def inside(onsets: list[int], duration_s: float) -> tuple[np.ndarray, np.ndarray]:
-        on = (np.asarray(onsets, dtype=np.float64) - start) / RATE
-        keep = (on >= 0.0) & (on + duration_s <= seconds)
-        return on[keep], on[keep] + duration_s
-
-    s1, s1_end = inside(s1_on, heart._S1_DURATION_S)
-    s2, s2_end = inside(s2_on, heart._S2_DURATION_S)
-    return HeartClip(samples, snr_db, s1, s2, s1_end, s2_end)
+    times = (np.array(bounds, dtype=np.float64) - start) / RATE
+    s1 = times[(times[:, 0] >= 0.0) & (times[:, 1] <= seconds)]
+    s2 = times[(times[:, 2] >= 0.0) & (times[:, 3] <= seconds)]
+    return HeartClip(samples, snr_db, s1[:, 0], s2[:, 2], s1[:, 1], s2[:, 3])
 
 
 def noise_clip(seed: int, seconds: float = 5.0, rms: float = NOISE_RMS) -> npt.NDArray[np.int16]:
@@ -154,3 +152,19 @@ def breath_clip(
     band = (100.0, 800.0)
     breath *= math.sqrt(band_power(noise, band) * 10 ** (snr_db / 10) / band_power(breath, band))
     return np.clip(np.rint(breath + noise), -32768, 32767).astype(np.int16)
+
+
+@functools.cache
+def site_listening(site: str) -> Listening:
+    """What the chest piece hears right over ``site`` on a seeded body (its anatomy's sources).
+
+    One body of the simulator (ground truth with acoustic sites), so the S1/S2 ratio of each
+    valve's point is the anatomy's own: S1 dominant at the mitral and tricuspid points, S2 at
+    the aortic and pulmonary points.
+    """
+    resolution = MeshResolution(front_m=0.004, fine_m=0.002, back_m=0.008)
+    truth = compute_ground_truth(place_body(make_body("male", 4, resolution=resolution), seed=4))
+    sites = truth.acoustic_sites
+    points = np.stack([a.position for a in sites])
+    here = truth.acoustic_site(site).position
+    return SoundSources.of(sites).listening(np.linalg.norm(points - here, axis=1), 0.0)

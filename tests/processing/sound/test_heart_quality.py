@@ -4,11 +4,19 @@ import math
 
 import numpy as np
 import pytest
-from sound_clips import RATE, heart_clip, noise_clip, room_noise_clip, rubbing_clip
+from sound_clips import (
+    RATE,
+    heart_clip,
+    noise_clip,
+    room_noise_clip,
+    rubbing_clip,
+    site_listening,
+)
 
 from processing.sound import NEEDS_DB, SiteKind, score_clip, score_heart
-from processing.sound.heart import NO_HEART_SOUND_DB
-from simulator.stethoscope.model import force_gain, site_gain
+from processing.sound.heart import MAX_VALVE_PENALTY_DB, NO_HEART_SOUND_DB
+from simulator.stethoscope.listening import Listening
+from simulator.stethoscope.model import force_gain
 
 BEST_SNR_DB = 25.0
 """The virtual stethoscope's SNR on a true site in the good force range."""
@@ -29,7 +37,7 @@ def test_score_orders_by_snr(seed: int) -> None:
 
 def test_score_orders_by_distance_and_force() -> None:
     by_distance = [
-        score(BEST_SNR_DB + 20 * math.log10(site_gain(d_mm / 1000, 0.025)), seed=2)
+        score(BEST_SNR_DB + 20 * math.log10(Listening.at(d_mm / 1000).s1_gain), seed=2)
         for d_mm in (0.0, 10.0, 20.0, 30.0, 40.0)
     ]
     assert by_distance == sorted(by_distance, reverse=True)
@@ -52,16 +60,26 @@ def test_on_site_clip_meets_the_need() -> None:
     assert abs(quality.broadband_excess_db) < 1.0
 
 
-def test_valve_expectation() -> None:
-    s2_loud = heart_clip(4, 72.0, 20.0, s2_amplitude=1.6).samples
-    mitral = score_heart(s2_loud, RATE, SiteKind.S1_VALVE)
-    aortic = score_heart(s2_loud, RATE, SiteKind.S2_VALVE)
-    erb = score_heart(s2_loud, RATE, SiteKind.CARDIAC)
-    assert aortic.valve_penalty_db == 0.0
+@pytest.mark.parametrize(
+    ("site", "right", "wrong"),
+    [
+        ("aortic", SiteKind.S2_VALVE, SiteKind.S1_VALVE),
+        ("mitral", SiteKind.S1_VALVE, SiteKind.S2_VALVE),
+    ],
+)
+def test_valve_expectation(site: str, right: SiteKind, wrong: SiteKind) -> None:
+    # The anatomy's S1/S2 ratio over the valve: S2 dominant at the aortic point, S1 at the apex.
+    clip = heart_clip(4, 72.0, 20.0, listening=site_listening(site)).samples
+    expected = score_heart(clip, RATE, right)
+    mistaken = score_heart(clip, RATE, wrong)
+    erb = score_heart(clip, RATE, SiteKind.CARDIAC)
+    assert expected.valve_penalty_db == 0.0
     assert erb.valve_penalty_db == 0.0
-    assert mitral.valve_penalty_db == pytest.approx(-mitral.dominance_db)
-    assert mitral.score_db == pytest.approx(aortic.score_db - mitral.valve_penalty_db)
-    assert mitral.score_db < aortic.score_db - 2.0
+    assert mistaken.valve_penalty_db == pytest.approx(
+        min(abs(mistaken.dominance_db), MAX_VALVE_PENALTY_DB)
+    )
+    assert mistaken.score_db == pytest.approx(expected.score_db - mistaken.valve_penalty_db)
+    assert mistaken.score_db < expected.score_db - 2.0
 
 
 NON_HEART = {

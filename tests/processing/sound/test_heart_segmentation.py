@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from sound_clips import RATE, heart_clip
+from sound_clips import EQUAL, RATE, heart_clip, site_listening
 
 from processing.sound.envelope import heart_envelope, heart_rate
 from processing.sound.heart import score_heart
@@ -62,14 +62,15 @@ def test_heart_rate_from_autocorrelation(bpm: float) -> None:
     assert rate.periodicity > 0.7
 
 
-def test_s2_dominance_is_detected() -> None:
-    s1_loud = score_heart(heart_clip(6, 72.0, 20.0).samples, RATE, SiteKind.CARDIAC)
-    s2_loud = score_heart(
-        heart_clip(6, 72.0, 20.0, s2_amplitude=1.6).samples, RATE, SiteKind.CARDIAC
+@pytest.mark.parametrize("site", [None, "mitral", "tricuspid", "erb", "aortic", "pulmonary"])
+def test_dominance_follows_the_valves(site: str | None) -> None:
+    listening = EQUAL if site is None else site_listening(site)
+    quality = score_heart(
+        heart_clip(6, 72.0, 20.0, listening=listening).samples, RATE, SiteKind.CARDIAC
     )
-    # The generator's S2 is 0.7 of S1 (-3 dB); at 1.6 it is 4 dB louder than S1.
-    assert s1_loud.dominance_db == pytest.approx(3.0, abs=1.5)
-    assert s2_loud.dominance_db == pytest.approx(-4.0, abs=1.5)
+    # The generator's own S2 is 0.7 of S1 (+3 dB for S1); the site's gains add their ratio.
+    expected_db = 3.0 + 20 * np.log10(listening.s1_gain / listening.s2_gain)
+    assert quality.dominance_db == pytest.approx(expected_db, abs=1.5)
 
 
 def test_phase_durations_fill_the_cycle() -> None:
