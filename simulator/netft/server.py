@@ -141,6 +141,7 @@ class NetFTServer(ServerBase):
         self._dropout_until_ns = 0
         self._spike_until_ns = 0
         self._spike = np.zeros(6)
+        self._stall_from_ns = 0
         self._stall_until_ns = 0
         self._stalled_ft: int | None = None
         self._sent = 0
@@ -235,9 +236,10 @@ class NetFTServer(ServerBase):
         return 1 + (now - self._t0_ns) * round(self.config.internal_rate_hz) // 1_000_000_000
 
     def stats(self) -> dict[str, float | int]:
-        """Records sent, requests served and the send loop's measured rate and jitter."""
+        """Records numbered (the last ``rdt_sequence``) and sent, requests, send loop figures."""
         loop: LoopStats | None = self._loop.stats() if self._loop is not None else None
         return {
+            "numbered": self._rdt_sequence,
             "sent": self._sent,
             "undelivered": self._undelivered,
             "caught_up": self._caught_up,
@@ -262,9 +264,15 @@ class NetFTServer(ServerBase):
             self._spike_until_ns = time.perf_counter_ns() + int(duration_s * 1e9)
 
     def inject_ft_stall(self, duration_s: float) -> None:
-        """Freeze ``ft_sequence`` (the sensor's internal loop hung) for ``duration_s``."""
+        """Freeze ``ft_sequence`` (the sensor's internal loop hung) for ``duration_s``.
+
+        The window is in the device's time, the grid slots records are numbered for, not the
+        moment the send thread got the CPU: a stall of 50 ms at 1 kHz freezes the 50 records
+        of those slots however late the host ran the thread.
+        """
         with self._lock:
-            self._stall_until_ns = time.perf_counter_ns() + int(duration_s * 1e9)
+            self._stall_from_ns = time.perf_counter_ns()
+            self._stall_until_ns = self._stall_from_ns + int(duration_s * 1e9)
             self._stalled_ft = None
 
     # -- request handling -----------------------------------------------------------------------
@@ -344,8 +352,8 @@ class NetFTServer(ServerBase):
         c = counts.tolist()
         return Record(self._rdt_sequence, ft_sequence, status, (c[0], c[1], c[2], c[3], c[4], c[5]))
 
-    def _current_ft(self, now_ns: int, ft: int) -> int:
-        if now_ns < self._stall_until_ns:
+    def _current_ft(self, slot_ns: int, ft: int) -> int:
+        if self._stall_from_ns <= slot_ns < self._stall_until_ns:
             if self._stalled_ft is None:
                 self._stalled_ft = ft
             return self._stalled_ft
@@ -394,21 +402,22 @@ class NetFTServer(ServerBase):
             self._caught_up += count - 1
             for due in range(next_due, next_due + count):
                 ft = ft_start + due * per_datagram * step_ft
-                if not self._send_datagram(ft, per_datagram, step_ft, buffered=buffered):
+                due_ns = first_slot + due * loop.period_ns
+                if not self._send_datagram(due_ns, ft, per_datagram, step_ft, buffered=buffered):
                     return
             next_due += count
 
     def _send_datagram(
-        self, ft_last: int, per_datagram: int, step_ft: int, *, buffered: bool
+        self, slot_ns: int, ft_last: int, per_datagram: int, step_ft: int, *, buffered: bool
     ) -> bool:
-        """Build and send one datagram whose last record has ``ft_last``; False to stop."""
+        """Send grid slot ``slot_ns``'s datagram (last record ``ft_last``); False to stop."""
         udp = self._udp
         assert udp is not None
         now = time.perf_counter_ns()
         with self._lock:
             if not self._streaming or self._buffered != buffered:
                 return False
-            ft = self._current_ft(now, ft_last)
+            ft = self._current_ft(slot_ns, ft_last)
             count = per_datagram
             if self._remaining is not None:
                 count = min(count, self._remaining)

@@ -87,6 +87,12 @@ def latest_status(ft: NetFTDriver) -> int:
     return sample.status
 
 
+def latest_ft(ft: NetFTDriver) -> int:
+    sample = ft.latest()
+    assert sample is not None
+    return sample.ft_sequence
+
+
 def latest_fz(ft: NetFTDriver) -> float:
     sample = ft.latest()
     assert sample is not None
@@ -124,9 +130,12 @@ def test_pynetft_bias_zeroes_the_reading(server: NetFTServer) -> None:
     )
     with pynetft.Client(config, queue_size=1) as client:
         assert client.wait_for_first_sample(2.0)
+        requests = server.stats()["requests"]
         client.bias()
-        time.sleep(0.05)
-        sample = next(client.samples(timeout=2.0))
+        wait_until(lambda: server.stats()["requests"] > requests, 2.0, "the bias request")
+        # Every record numbered after the request was handled carries the new bias.
+        biased_from = server.stats()["numbered"]
+        sample = next(s for s in client.samples(timeout=2.0) if s.rdt_sequence > biased_from)
     # After a bias the reading is the difference of two noisy samples: sqrt(2) x 6 sigma.
     np.testing.assert_allclose(sample.force, 0.0, atol=np.sqrt(2) * TOL_N)
 
@@ -136,8 +145,10 @@ def test_netft_client_single_measurement_and_streaming() -> None:
     with NetFTServer(sim_config(host), Load(WRENCH.copy())):
         sensor = NetFT.Sensor(host)  # always port 49152, requires exactly 36-byte datagrams
         counts = np.array(sensor.getMeasurement(), dtype=float)
+        single = sensor.measurement()
         sensor.startStreaming()
-        time.sleep(0.1)
+        # The client's handler thread replaces its reading with every datagram it receives.
+        wait_until(lambda: sensor.measurement() is not single, 2.0, "a streamed datagram")
         streamed = np.array(sensor.measurement(), dtype=float)
         sensor.stopStreaming()
         sensor.sock.close()
@@ -151,18 +162,18 @@ def test_driver_streams_at_the_configured_rate_with_converted_samples(
     server: NetFTServer,
 ) -> None:
     with driver_for(server) as ft:
-        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
-        time.sleep(0.5)
+        started = ft.start_streaming()
+        wait_until(lambda: ft.sequence() >= started + 500, 5.0, "500 records")
         samples = ft.drain()
         health = ft.health()
     assert health.lost == 0
     assert health.duplicated == 0
     assert health.out_of_order == 0
     assert health.malformed == 0
-    # 1 kHz paced on a grid: at least 0.5 s worth of records, minus scheduling slop on 2 cores.
-    assert len(samples) >= 450
-    assert 950 < health.rate_hz < 1050
-    # ft_sequence runs at the internal 7 kHz: 7 counts between 1 kHz records.
+    # The rate is what the device stamped, not how fast this machine delivered it (that is
+    # `auscult bench endeffector`'s F/T records per second): ft_sequence runs at the internal
+    # 7 kHz, so 7 counts between 1 kHz records.
+    assert [s.rdt_sequence for s in samples] == list(range(1, len(samples) + 1))
     steps = np.diff([s.ft_sequence for s in samples])
     assert np.median(steps) == 7
     wrenches = np.array([s.wrench for s in samples])
@@ -192,7 +203,7 @@ def test_only_the_last_sender_is_answered(server: NetFTServer) -> None:
         wait_until(lambda: first.is_stale(0.05), 2.0, "the first client no longer answered")
         with pytest.raises(DeviceTimeoutError):
             first.wait_for_sample(0.2, after_seq=first.sequence())
-        assert second.health().received > 150
+        second.wait_for_sample(1.0, after_seq=second.sequence())  # the last sender still is
 
 
 def test_sample_count_sends_exactly_that_many_records(server: NetFTServer) -> None:
@@ -220,12 +231,11 @@ def test_buffered_mode_packs_records_without_loss() -> None:
     host = loopback()
     server = NetFTServer(sim_config(host, buffer_size=10), Load(WRENCH.copy()))
     with server as srv, driver_for(srv, mode="buffered") as ft:
-        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
-        time.sleep(0.3)
+        started = ft.start_streaming()
+        wait_until(lambda: ft.sequence() >= started + 250, 5.0, "25 datagrams")
         samples = ft.drain()
         health = ft.health()
     assert health.lost == 0
-    assert len(samples) >= 250
     # Ten records per datagram share one arrival time and carry consecutive sequence numbers.
     stamps = [s.receive_ns for s in samples[:20]]
     assert len(set(stamps)) <= 3
@@ -259,17 +269,22 @@ def test_dropout_shows_as_lost_records_and_staleness(server: NetFTServer) -> Non
         health = ft.health()
     # Every record numbered during the dropout is missing at the client, and nothing else.
     assert health.lost == server.stats()["undelivered"]
-    # At most 100 ms at 1 kHz (fewer if the host descheduled the simulator meanwhile).
-    assert 0 < health.lost <= 105
+    # How many that is depends on how many the host let the simulator send in those 100 ms of
+    # wall time (a network fault is in wall time), so only that some were lost is asserted.
+    assert health.lost > 0
 
 
 def test_ft_stall_is_counted(server: NetFTServer) -> None:
     with driver_for(server) as ft:
         ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
         server.inject_ft_stall(0.05)
-        time.sleep(0.1)
+        # The stall is in the device's time: wait for a record numbered for a slot after it.
+        past_stall = server.ft_sequence(time.perf_counter_ns() + 50_000_000)
+        wait_until(lambda: latest_ft(ft) > past_stall, 5.0, "a record after the stall")
         health = ft.health()
-    assert 40 <= health.ft_stalled <= 55
+    # The 50 slots of 50 ms at 1 kHz share one ft_sequence: 49 repeats of the first. Only slots
+    # the grid skipped (the send thread 250 ms behind, counted by the simulator) are missing.
+    assert 49 - server.stats()["skipped"] <= health.ft_stalled <= 49
 
 
 def test_spike_is_added_to_the_reading(server: NetFTServer) -> None:
@@ -285,13 +300,13 @@ def test_seven_kilohertz_mode() -> None:
     host = loopback()
     server = NetFTServer(sim_config(host, rate_hz=7000.0), Load(WRENCH.copy()))
     with server as srv, driver_for(srv) as ft:
-        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
-        time.sleep(0.3)
+        started = ft.start_streaming()
+        wait_until(lambda: ft.sequence() >= started + 2000, 5.0, "2000 records")
         health = ft.health()
         samples = ft.drain()
-    # Paced on a 143 µs grid by a Python thread: the grid skips a slot rather than bursting,
-    # so the rate may fall short of 7 kHz on a busy 2-core machine but never exceeds it.
-    assert 5000 < health.rate_hz < 7300
+    # The device numbers its records at the internal rate: one ft_sequence count apart. How
+    # many of them this machine delivers per second is `auscult bench endeffector
+    # --netft-rate 7000`'s figure, not a test.
     assert health.lost == 0
     assert np.median(np.diff([s.ft_sequence for s in samples])) == 1
 
