@@ -130,12 +130,13 @@ def test_pynetft_bias_zeroes_the_reading(server: NetFTServer) -> None:
     )
     with pynetft.Client(config, queue_size=1) as client:
         assert client.wait_for_first_sample(2.0)
-        requests = server.stats()["requests"]
+        unbiased_page = server.calibration_page()  # it serves the bias counts
         client.bias()
-        wait_until(lambda: server.stats()["requests"] > requests, 2.0, "the bias request")
-        # Every record numbered after the request was handled carries the new bias.
-        biased_from = server.stats()["numbered"]
-        sample = next(s for s in client.samples(timeout=2.0) if s.rdt_sequence > biased_from)
+        wait_until(lambda: server.calibration_page() != unbiased_page, 2.0, "the bias applied")
+        # Every record for a later slot of the device's clock is read with the new bias (the
+        # client restarts the stream, so rdt_sequence cannot tell).
+        biased_from = server.ft_sequence()
+        sample = next(s for s in client.samples(timeout=2.0) if s.ft_sequence > biased_from)
     # After a bias the reading is the difference of two noisy samples: sqrt(2) x 6 sigma.
     np.testing.assert_allclose(sample.force, 0.0, atol=np.sqrt(2) * TOL_N)
 
