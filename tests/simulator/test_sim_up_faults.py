@@ -24,6 +24,8 @@ from rig.ur.states import RobotMode, SafetyMode
 from simulator.ground_truth import ground_truth_from_dict
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from rig.config import RigConfig
     from rig.ur.driver import UrRobot
     from simulator.rig_process import VirtualRigProcess
@@ -51,25 +53,48 @@ def test_netft_dropout_and_spike(
     virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig
 ) -> None:
     with NetFTDriver(virtual_rig_config.netft) as ft:
-        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
-        time.sleep(0.2)
+        started = ft.start_streaming()
+        wait_until(lambda: ft.sequence() >= started + 50, 5.0, "50 records")
+        undelivered = _netft_stats(virtual_rig)["undelivered"]
         virtual_rig.side.call("netft_dropout", duration_s=0.3)
         wait_until(lambda: ft.is_stale(0.1), 1.0, "a stale F/T during the dropout")
         wait_until(lambda: not ft.is_stale(0.05), 2.0, "records again after the dropout")
+        # The records numbered but not sent are exactly the ones the client counts as lost
+        # (how many fit in 0.3 s of wall time depends on how busy this machine is).
         lost = ft.health().lost
-        # 0.3 s at 1 kHz were numbered but not sent: the client counts them as lost. On this
-        # shared 2-core machine the sender may also skip a few tens of late records around it.
-        assert 290 <= lost <= 400
+        assert lost > 0
+        assert lost == _netft_stats(virtual_rig)["undelivered"] - undelivered
         baseline = float(np.mean([s.wrench[2] for s in ft.drain()[-50:]]))
         virtual_rig.side.call(
             "netft_spike", wrench=[0.0, 0.0, -40.0, 0.0, 0.0, 0.0], duration_s=0.3
         )
-        time.sleep(0.15)
-        spiked = float(np.mean([s.wrench[2] for s in ft.drain()[-20:]]))
-        time.sleep(0.4)
+        received = _fz_until(ft, lambda fz: fz < baseline - 20.0, "the spike")
+        received += _fz_until(ft, lambda fz: fz > baseline - 20.0, "the end of the spike")
+        settled = ft.sequence()
+        wait_until(lambda: ft.sequence() >= settled + 50, 5.0, "50 records after the spike")
         after = float(np.mean([s.wrench[2] for s in ft.drain()[-50:]]))
-    assert spiked - baseline == pytest.approx(-40.0, abs=0.2)  # noise 0.03 N, 20-record mean
+    # 40 N against 0.03 N of noise: a record is spiked or not, and the spiked ones read 40 N more.
+    spiked = [fz for fz in received if fz < baseline - 20.0]
+    assert float(np.mean(spiked)) - baseline == pytest.approx(-40.0, abs=0.2)
     assert after == pytest.approx(baseline, abs=0.2)
+
+
+def _netft_stats(sim: VirtualRigProcess) -> dict[str, int]:
+    """The virtual Net F/T's own counters (records numbered, sent, undelivered, skipped)."""
+    stats: dict[str, int] = sim.side.state()["netft"]
+    return stats
+
+
+def _fz_until(ft: NetFTDriver, condition: Callable[[float], bool], what: str) -> list[float]:
+    """The Fz of every record drained until one meets ``condition`` (that one included)."""
+    received: list[float] = []
+
+    def reached() -> bool:
+        received.extend(float(s.wrench[2]) for s in ft.drain())
+        return any(condition(fz) for fz in received)
+
+    wait_until(reached, 5.0, what)
+    return received
 
 
 def test_serial_timeout_and_servo_overload(
@@ -80,7 +105,7 @@ def test_serial_timeout_and_servo_overload(
         virtual_rig.side.call("servo_silence", duration_s=0.4)
         with pytest.raises(DeviceTimeoutError):
             servo.present_raw()
-        time.sleep(0.4)
+        wait_until(lambda: _answers(servo), 5.0, "the servo answering again")
         assert servo.present_raw() == rod
         virtual_rig.side.call("servo_overload")
         servo.present_raw()
@@ -110,8 +135,26 @@ def test_servo_supply_voltage_and_power_cycle(
         virtual_rig.side.call("servo_power_cycle")
         with pytest.raises(DeviceTimeoutError):  # booting for 0.3 s: no answer
             servo.present_raw()
-        time.sleep(0.4)
+        wait_until(lambda: _answers(servo), 5.0, "the servo booted")
         assert servo.present_raw() == rod  # a power cycle keeps the rod where it is
+
+
+def _answers(servo: MightyZap) -> bool:
+    """Whether the servo answers a read now (not silent, not booting)."""
+    try:
+        servo.present_raw()
+    except DeviceTimeoutError:
+        return False
+    return True
+
+
+def _daq_answers(distance: DistanceSensor) -> bool:
+    """Whether the DAQ answers a read now (its dropout over)."""
+    try:
+        distance.read()
+    except DeviceError:
+        return False
+    return True
 
 
 def test_daq_dropout_and_a_stuck_signal(
@@ -122,11 +165,11 @@ def test_daq_dropout_and_a_stuck_signal(
         virtual_rig.side.call("daq_dropout", duration_s=0.3)
         with pytest.raises(DeviceError):
             distance.read()
-        time.sleep(0.3)
+        wait_until(lambda: _daq_answers(distance), 5.0, "the DAQ answering again")
         assert distance.read().in_range
         virtual_rig.side.call("daq_volts", volts=4.5, duration_s=0.3)  # beyond the +-4 V rail
         stuck = distance.read()
-        time.sleep(0.35)
+        wait_until(lambda: distance.read().in_range, 5.0, "the signal back in range")
         again = distance.read()
     assert stuck.volts == pytest.approx(4.5, abs=0.01)  # ADC noise 2 mV, averaged over 32
     assert not stuck.in_range
@@ -136,12 +179,24 @@ def test_daq_dropout_and_a_stuck_signal(
 def test_netft_stall(virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig) -> None:
     with NetFTDriver(virtual_rig_config.netft) as ft:
         ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
+        skipped = _netft_stats(virtual_rig)["skipped"]
         virtual_rig.side.call("netft_stall", duration_s=0.2)
-        time.sleep(0.4)
+        wait_until(lambda: ft.health().ft_stalled > 0, 5.0, "a stalled ft_sequence")
+        frozen = _latest_ft(ft)
+        wait_until(lambda: _latest_ft(ft) > frozen, 5.0, "ft_sequence running again")
         health = ft.health()
-    # Records kept coming, but the sensor's internal counter stood still for 0.2 s at 1 kHz.
-    assert health.ft_stalled == pytest.approx(200, abs=30)
+        skipped = _netft_stats(virtual_rig)["skipped"] - skipped
+    # Records kept coming, but the sensor's internal counter stood still for 0.2 s of its own
+    # clock: 200 records at 1 kHz, 199 repeats of the first (fewer only by the slots the
+    # simulator's grid skipped, 250 ms behind).
+    assert 199 - skipped <= health.ft_stalled <= 199
     assert health.lost == 0
+
+
+def _latest_ft(ft: NetFTDriver) -> int:
+    sample = ft.latest()
+    assert sample is not None
+    return sample.ft_sequence
 
 
 def test_camera_stall(virtual_rig: VirtualRigProcess, virtual_rig_config: RigConfig) -> None:
