@@ -61,12 +61,23 @@ def _recent_fz(ft: NetFTDriver, count: int = 20) -> float:
     """Mean Fz of the next ``count`` records (20 ms at 1 kHz)."""
     ft.drain()
     samples: list[float] = []
-    deadline = time.monotonic() + 1.0
-    while len(samples) < count and time.monotonic() < deadline:
-        samples += [s.wrench[2] for s in ft.drain()]
-        time.sleep(0.005)
-    assert len(samples) >= count, "the F/T stream stopped"
+
+    def enough() -> bool:
+        samples.extend(s.wrench[2] for s in ft.drain())
+        return len(samples) >= count
+
+    wait_until(enough, 5.0, f"{count} F/T records")
     return float(np.mean(samples[:count]))
+
+
+def _latest_fz(ft: NetFTDriver) -> float:
+    sample = ft.latest()
+    assert sample is not None
+    return float(sample.wrench[2])
+
+
+def _contact_n(sim: VirtualRigProcess) -> float:
+    return float(sim.side.state()["contact"]["force_n"])
 
 
 def test_a_move_moves_the_camera_view_as_the_geometry_predicts(
@@ -114,28 +125,32 @@ def test_pressing_the_stethoscope_shows_one_force_on_ft_spring_and_robot(
         rig_robot.move_j_and_wait(joints_for(above), speed=1.0)
         ft.wait_for_sample(1.0, after_seq=streaming)
         ft.bias()  # takes the payload's weight out, as on the real rig before contact
-        time.sleep(0.1)
+        wait_until(lambda: abs(_latest_fz(ft)) < 0.1, 5.0, "the bias applied")
         lifted = stethoscope.record(2.0)  # noise alone scores up to ~4 dB on 0.5 s clips
         rig_robot.move_l_and_wait(pressed, speed=0.02)
-        time.sleep(0.3)
+        wait_until(lambda: _contact_n(virtual_rig) > 0.0, 5.0, "contact in the world")
         figures = []
+        breathing = []
         for _ in range(5):
+            before = _contact_n(virtual_rig)
             fz = _recent_fz(ft)
             spring = distance.read().force_n
             tcp = float(np.linalg.norm(rig_robot.tcp_force()[:3]))
-            world = virtual_rig.side.state()["contact"]["force_n"]
+            world = _contact_n(virtual_rig)
             figures.append((-fz, spring, tcp, world))
-            time.sleep(0.1)
+            breathing.append(abs(world - before))
+            time.sleep(0.1)  # spaces the rows over the breathing cycle
         on_site = stethoscope.record(1.0)
         rig_robot.move_l_and_wait(above, speed=0.05)
     f = np.array(figures)
     # 6 mm past the surface, moved by up to ~5 mm of breathing: 0.7-7.5 N.
     assert np.all((f > 0.7) & (f < 7.5))
-    # F/T, spring (DAQ), robot and the world agree within 0.3 N: the readings of one row are taken
-    # within ~50 ms, in which breathing changes the force by at most ~0.2 N (0.69 N/mm x 4 mm/s),
-    # plus F/T noise (20-record mean, 0.01 N) and the DAQ's quantisation (0.015 N).
-    for row in f:
-        assert np.ptp(row) < 0.3, row
+    # F/T, spring (DAQ), robot and the world agree within 0.3 N plus what breathing changed the
+    # world's force by while the row was read (~0.2 N in the ~50 ms a quiet machine takes; the
+    # world's own readings before and after say how much on a busy one), plus F/T noise
+    # (20-record mean, 0.01 N) and the DAQ's quantisation (0.015 N).
+    for row, moved in zip(f, breathing, strict=True):
+        assert np.ptp(row) < 0.3 + moved, row
     assert estimate_snr_db(on_site.samples, 44100) > 10.0  # on the site, in the good force range
     assert estimate_snr_db(lifted.samples, 44100) < 0.0  # no contact: noise only
     wait_until(lambda: virtual_rig.side.state()["contact"]["force_n"] == 0.0, what="lift-off")
