@@ -8,6 +8,7 @@ from typing import Self
 
 import pytest
 import serial
+from virtual_rig import wait_until
 
 from rig.errors import DeviceConnectionError, DeviceTimeoutError
 from rig.mightyzap.config import MightyZapConfig
@@ -25,22 +26,50 @@ from simulator.mightyzap.config import MightyZapSimConfig
 from simulator.mightyzap.model import ServoModel
 from simulator.mightyzap.server import MightyZapServer
 
+TICK_S = 0.002
+"""The world's 500 Hz tick: the servo model's own clock advances by this much per step."""
+
 
 class Rig:
-    """The servo model on its pty, stepped at the world's 500 Hz with a settable load."""
+    """The servo model on its pty, stepped at the world's 500 Hz with a settable load.
+
+    The tick runs freely, or :meth:`advance` runs it for a given span of the model's own time
+    and holds it there, so a test reads the servo at a known simulated moment however late
+    this machine ran the tick thread.
+    """
 
     def __init__(self, config: MightyZapSimConfig, link: Path | None = None) -> None:
         self.model = ServoModel(config)
         self.server = MightyZapServer(self.model, link=link)
         self.load_n = 0.0
         self._stop = threading.Event()
+        self._ticked = threading.Condition()
+        self._ticks = 0
+        self._until: int | None = None  # None: free running
         self._thread = threading.Thread(target=self._tick, daemon=True)
 
     def _tick(self) -> None:
-        loop = RateLoop(500.0, name="test-tick")
+        loop = RateLoop(1.0 / TICK_S, name="test-tick")
         while not self._stop.is_set():
             loop.sleep()
-            self.model.step(0.002, self.load_n)
+            with self._ticked:
+                if self._until is not None and self._ticks >= self._until:
+                    continue
+                self.model.step(TICK_S, self.load_n)
+                self._ticks += 1
+                self._ticked.notify_all()
+
+    def advance(self, seconds: float, timeout_s: float = 30.0) -> None:
+        """Run the model for ``seconds`` of its own time from now, then hold it."""
+        with self._ticked:
+            self._until = self._ticks + round(seconds / TICK_S)
+            if not self._ticked.wait_for(lambda: self._ticks >= (self._until or 0), timeout_s):
+                pytest.fail(f"the servo model did not run {seconds} s within {timeout_s} s")
+
+    def release(self) -> None:
+        """Let the tick run freely again."""
+        with self._ticked:
+            self._until = None
 
     def __enter__(self) -> Self:
         self.server.start()
@@ -74,11 +103,13 @@ def test_open_reads_the_servo_settings(rig: Rig) -> None:
 
 def test_goal_in_mm_moves_the_rod_at_80_mm_per_s(rig: Rig) -> None:
     with driver(rig) as servo:
+        rig.advance(0.0)  # hold the model while the goal goes out
         sent = servo.set_goal_mm(8.0)
         assert sent == pytest.approx(8.0, abs=27 / 4096)
-        time.sleep(0.03)
+        rig.advance(0.03)  # of the model's time
         assert servo.is_moving()
-        time.sleep(0.15)  # 8 mm at 80 mm/s takes 0.1 s
+        assert rig.model.position_m == pytest.approx(0.03 * 0.080, abs=0.0005)
+        rig.advance(0.08)  # 8 mm at 80 mm/s takes 0.1 s in all
         state = servo.read_state()
     assert not state.moving
     assert state.force_on
@@ -130,15 +161,25 @@ def test_silence_is_a_timeout(rig: Rig) -> None:
             DeviceTimeoutError, match=r"did not answer LOAD_DATA 0x8c.*0 of 9 bytes"
         ):
             servo.present_raw()
-        time.sleep(0.25)
+        wait_until(lambda: _answers(servo), 5.0, "the servo answering again")
         assert servo.present_raw() == 0
+
+
+def _answers(servo: MightyZap) -> bool:
+    """Whether the servo answers a read now (its silence over)."""
+    try:
+        servo.present_raw()
+    except DeviceTimeoutError:
+        return False
+    return True
 
 
 def test_overload_shutdown_is_reported_and_cleared_by_restart(rig: Rig) -> None:
     with driver(rig) as servo:
         servo.set_goal_mm(5.0)
         rig.load_n = 15.0  # springs compressed: 75 % duty, above the 50 % limit
-        time.sleep(0.45)  # the test servo trips after an accumulated 0.3 s
+        rig.advance(0.45)  # of the model's time: the test servo trips after an accumulated 0.3 s
+        rig.release()
         state = servo.read_state()
         assert state.overload
         assert state.error_bits & ErrorBit.OVERLOAD
@@ -161,7 +202,7 @@ def test_vendor_style_partial_write_keeps_the_high_byte(rig: Rig) -> None:
     port = serial.Serial(rig.server.port, 57600, timeout=0.1)
     try:
         port.write(encode_command(store_data(0, Register.GOAL_POSITION, b"\xc8")))
-        time.sleep(0.02)
+        wait_until(lambda: rig.model.register(Register.GOAL_POSITION) != 0x0A00, 5.0, "the write")
     finally:
         port.close()
     assert rig.model.register(Register.GOAL_POSITION) == 0x0AC8
