@@ -14,6 +14,7 @@ from typing import Self
 
 import numpy as np
 import pytest
+from virtual_rig import wait_until
 
 from rig.daq.config import DaqConfig
 from rig.daq.driver import DistanceSensor
@@ -51,11 +52,20 @@ class Ticking:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
+        self.ticks = 0
+        """Ticks run so far: 2 ms each of the rig's own time."""
+
     def _run(self) -> None:
         loop = RateLoop(500.0, name="test-world")
         while not self._stop.is_set():
             loop.sleep()
             self.rig.tick(0.002, self.gap_m, listening=Listening.at(0.0))
+            self.ticks += 1
+
+    def run_for(self, seconds: float) -> None:
+        """Wait until the rig has ticked ``seconds`` more of its own time."""
+        until = self.ticks + round(seconds / 0.002)
+        wait_until(lambda: self.ticks >= until, 30.0, f"{seconds} s of the rig's ticks")
 
     def __enter__(self) -> Self:
         self.rig.start()
@@ -92,8 +102,8 @@ def test_every_device_reports_the_same_contact_force(ticking: Ticking) -> None:
     daq = DaqConfig(backend="virtual", host=str(ends["daq"]["host"]), port=int(ends["daq"]["port"]))
     servo_cfg = MightyZapConfig(port=str(ends["servo"]["port"]))
     with NetFTDriver(netft) as ft, DistanceSensor(daq) as distance, MightyZap(servo_cfg) as servo:
-        ft.wait_for_sample(1.0, after_seq=ft.start_streaming())
-        time.sleep(0.25)
+        started = ft.start_streaming()
+        wait_until(lambda: ft.sequence() >= started + 200, 5.0, "200 records")
         expected = 0.005 * K_EQ  # 3.46 N
         state = ticking.rig.physics.state
         fz = np.mean([s.wrench[2] for s in ft.drain()[-200:]])
@@ -107,9 +117,11 @@ def test_every_device_reports_the_same_contact_force(ticking: Ticking) -> None:
         assert reading.force_n == pytest.approx(expected, abs=0.02)
 
         servo.set_goal_mm(16.5)  # 3 mm further: 3 mm more push-in
-        time.sleep(0.15)  # 3 mm at (slightly loaded) 80 mm/s is under 50 ms
+        ticking.run_for(0.15)  # 3 mm at (slightly loaded) 80 mm/s is under 50 ms
+        wait_until(lambda: not servo.is_moving(), 5.0, "the rod at its goal")
         ft.drain()
-        time.sleep(0.22)
+        pushed_from = ft.sequence()
+        wait_until(lambda: ft.sequence() >= pushed_from + 200, 5.0, "200 records pushed in")
         pushed = (servo.present_mm() - 13.5) / 1000.0 + 0.005
         fz = np.mean([s.wrench[2] for s in ft.drain()[-200:]])
         reading = distance.read()
@@ -126,7 +138,7 @@ def test_stethoscope_hears_the_contact(ticking: Ticking) -> None:
     with Stethoscope(StethoscopeConfig(backend="virtual", host=host, port=port)) as steth:
         on_site = steth.record(1.0)
         ticking.gap_m = 0.01  # lift off
-        time.sleep(0.05)
+        wait_until(lambda: ticking.rig.physics.state.contact_force_n == 0.0, 5.0, "lift-off")
         lifted = steth.record(1.0)
     assert estimate_snr_db(on_site.samples, 44100) > 15.0  # 3.5 N is inside the good range
     assert estimate_snr_db(lifted.samples, 44100) < 0.0
