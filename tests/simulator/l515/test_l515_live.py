@@ -29,6 +29,8 @@ class Pose:
 
     def __init__(self, height_m: float) -> None:
         self._lock = threading.Lock()
+        self.reads = 0
+        """Times the pose was read: the render thread reads it each time it checks for motion."""
         self.set(height_m)
 
     def set(self, height_m: float) -> None:
@@ -37,7 +39,15 @@ class Pose:
 
     def __call__(self) -> np.ndarray:
         with self._lock:
+            self.reads += 1
             return self._T.copy()
+
+
+def _wait_for_motion_checks(pose: Pose, count: int = 3) -> None:
+    """Wait until the render thread has looked at the pose ``count`` more times (at rest, each
+    look is a decision not to render)."""
+    reads = pose.reads
+    _wait_for(lambda: pose.reads >= reads + count)
 
 
 def _live(pose: Pose) -> LiveL515:
@@ -64,7 +74,7 @@ def test_at_rest_it_renders_once_and_derives_every_frame() -> None:
     live.start()
     try:
         frames = [live.next_frame() for _ in range(5)]
-        time.sleep(0.1)  # the render thread sees no motion
+        _wait_for_motion_checks(pose)  # the render thread sees no motion
         assert live.renders == 1
     finally:
         live.stop()
@@ -90,7 +100,7 @@ def test_when_the_camera_moves_it_renders_again_and_frames_follow() -> None:
         )
         frame = live.next_frame()
         renders = live.renders
-        time.sleep(0.1)
+        _wait_for_motion_checks(pose)
         assert live.renders == renders  # at rest again: no more renders
         live.invalidate()
         _wait_for(lambda: live.renders == renders + 1)
@@ -114,18 +124,17 @@ def test_a_stalled_client_loses_frames_without_holding_up_another() -> None:
         client = FrameChannelClient(str(server.endpoint))
         hello = client.connect()
         client.start(lambda frame, _ns: received.append(frame))
-        time.sleep(1.0)
+        _wait_for(lambda: len(received) >= 30 and server.stats().frames_dropped > 10)
         client.close()
         stats = server.stats()
         stalled.close()
     live.stop()
     assert hello.camera.depth.width == 320
     numbers = [f.frame_number for f in received]
-    # The reading client sees every frame (consecutive counters) at 30 fps.
+    # The reading client sees every frame (consecutive counters), never losing one to the
+    # stalled client. How many per second this machine delivers is `auscult bench rig`'s
+    # camera fps, not a test.
     assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))
-    # About 30 in the second; a heavily loaded machine may slip a few pacing slots (counted
-    # as overruns, not delivered late), never lose frames for this client.
-    assert 20 <= len(numbers) <= 32
     assert received[0].annotations["source"] in ("fresh", "derived")
     # The stalled one filled its socket buffers and then its two-frame queue: drops counted.
     assert stats.frames_dropped > 10
@@ -141,6 +150,7 @@ def test_the_child_process_renders_without_blocking_this_interpreter() -> None:
     live = LiveL515(L515Simulator(grid_mesh((4.0, 4.0), 4), camera), pose, render_niceness=0)
     live.start()
     worst_gaps = []
+    render_s = []
     try:
         process = live._process  # the camera is at rest: its render thread is idle
         assert process is not None
@@ -162,6 +172,7 @@ def test_the_child_process_renders_without_blocking_this_interpreter() -> None:
             stop.set()
             ticker.join()
             worst_gaps.append(float(np.diff(ticks).max()))
+            render_s.append(clean.render_s)
         # And the live source re-renders a moved camera in that child (niced: may take seconds).
         renders = live.renders
         pose.set(0.45)
@@ -173,7 +184,9 @@ def test_the_child_process_renders_without_blocking_this_interpreter() -> None:
     h, w = clean.depth_m.shape
     assert clean.depth_m[h // 2, w // 2] == pytest.approx(0.52, abs=1e-5)
     assert clean.normal_depth.shape == (h, w, 3)
-    # The least disturbed of three renders: scheduling on a busy shared machine adds tens of
-    # ms at random; the GIL would add the whole cast every time (measured 150-590 ms).
-    assert min(worst_gaps) < 0.06
+    # Held here, the GIL would stop the ticker for the whole render every time (measured
+    # 150-590 ms), so its worst gap would be at least the render's own duration. The least
+    # disturbed of three: scheduling on a busy machine adds gaps at random, but it also slows
+    # the render the gap is compared with.
+    assert min(gap / took for gap, took in zip(worst_gaps, render_s, strict=True)) < 0.5
     assert frame.origin.T_base_depth_render[2, 3] == pytest.approx(0.45)
