@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import time
 from typing import TYPE_CHECKING, Any
 
 import pytest
+from virtual_rig import wait_until
 
 from simulator.ur.config import UrSimConfig
 from simulator.ur.process import SimulatorProcess
@@ -15,6 +15,8 @@ if TYPE_CHECKING:
     from pathlib import Path
 
 HOME = list(UrSimConfig().initial_q)
+UNLOCK_REFUSAL_S = 0.5
+"""How long the session's simulator refuses to unlock a protective stop (its own time)."""
 
 
 @pytest.fixture(scope="session")
@@ -23,7 +25,7 @@ def ur_sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimulatorProces
     workdir: Path = tmp_path_factory.mktemp("ur-sim")
     # Unlocking is refused for 0.5 s after a protective stop (a real robot: 5 s); long enough
     # for a test to see the refusal even when this machine is busy.
-    with SimulatorProcess.start(workdir=workdir, unlock_refusal_s=0.5) as sim:
+    with SimulatorProcess.start(workdir=workdir, unlock_refusal_s=UNLOCK_REFUSAL_S) as sim:
         yield sim
 
 
@@ -57,21 +59,19 @@ def ur(clients: dict[str, Any], ur_sim: SimulatorProcess) -> dict[str, Any]:
     )
     ur_sim.command("set_external_wrench", wrench=[0.0] * 6)
     if receive.isProtectiveStopped():
-        time.sleep(0.55)  # the simulator's unlock refusal window (0.5 s)
+        # The unlock refusal window (0.5 s) is in the controller's time: the stop happened
+        # before now, so 0.5 s more of its clock ends the window however busy this machine is.
+        window_over = receive.getTimestamp() + UNLOCK_REFUSAL_S
+        wait_until(lambda: receive.getTimestamp() >= window_over, 30.0, "the refusal window")
         dashboard.unlockProtectiveStop()
+        wait_until(lambda: not receive.isProtectiveStopped(), 5.0, "the stop unlocked")
     io.setSpeedSlider(1.0)
-    deadline = time.monotonic() + 1.0
-    while receive.getTargetSpeedFraction() != 1.0 and time.monotonic() < deadline:
-        time.sleep(0.001)
+    wait_until(lambda: receive.getTargetSpeedFraction() == 1.0, 5.0, "the speed slider at 1")
     if not control.isProgramRunning():
         assert control.reuploadScript()
-        deadline = time.monotonic() + 5.0
-        while not control.isProgramRunning() and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(control.isProgramRunning, 10.0, "the control script running")
     if max(abs(a - b) for a, b in zip(receive.getActualQ(), HOME, strict=True)) > 1e-9:
         assert control.moveJ(HOME, 3.0, 10.0, False)
     # The receive connection may be a package behind the control one: wait for "at rest".
-    deadline = time.monotonic() + 1.0
-    while max(abs(v) for v in receive.getActualQd()) > 0.0 and time.monotonic() < deadline:
-        time.sleep(0.001)
+    wait_until(lambda: max(abs(v) for v in receive.getActualQd()) == 0.0, 5.0, "at rest")
     return clients

@@ -2,9 +2,10 @@
 
 Timing: motion profiles are checked in *controller* time, from the timestamps of the state
 packages a background sampler records, so client-side scheduling delays on this shared 2-core
-machine do not enter; the tolerance of 10 control cycles covers packages the sampler misses
-(the client keeps only the newest). Wall-clock durations are only bounded below (a motion can
-never be faster than theory) and loosely above.
+machine do not enter. The client keeps only the newest package, so a busy sampler misses some:
+a motion's start and end are bracketed by the samples around them (:meth:`Sampler.motion_time`)
+and braking is measured between any two samples. Wall-clock durations are only bounded below
+(a motion can never be faster than theory) and above by the machine baseline's scaled slack.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from typing import Any, Self
 
 import numpy as np
 import pytest
-from machine_baseline import load_factor, scaled
+from machine_baseline import scaled
 from numpy.testing import assert_allclose
+from virtual_rig import wait_until
 
 from formats.geometry import pose_vector_to_matrix
 from rig.kinematics import fk
@@ -72,10 +74,25 @@ class Sampler:
     def moving(self) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:
         return [s for s in self.samples if np.abs(s[1]).max() > 1e-9]
 
-    def motion_time(self) -> float:
-        """Controller time from the first to the last cycle with joint motion."""
-        moving = self.moving()
-        return moving[-1][0] - moving[0][0] + CYCLE_S
+    def motion_time(self) -> tuple[float, float]:
+        """Bounds on the controller time from the first to the last cycle with joint motion.
+
+        At least from the first to the last moving sample; at most from the last sample at rest
+        before to the first at rest after (the cycles between went unsampled).
+        """
+        stamps = [s[0] for s in self.samples]
+        moving = [i for i, s in enumerate(self.samples) if np.abs(s[1]).max() > 1e-9]
+        first, last = moving[0], moving[-1]
+        shortest = stamps[last] - stamps[first] + CYCLE_S
+        before = stamps[first - 1] if first > 0 else stamps[first] - CYCLE_S
+        after = stamps[last + 1] if last + 1 < len(stamps) else stamps[last] + CYCLE_S
+        return shortest, after - before - CYCLE_S
+
+
+def assert_motion_time(sampler: Sampler, theory: float) -> None:
+    """The motion took ``theory`` seconds of controller time (within a few cycles)."""
+    shortest, longest = sampler.motion_time()
+    assert shortest - PROFILE_TOL_S <= theory <= longest + PROFILE_TOL_S
 
 
 def trapezoid_s(distance: float, speed: float, acceleration: float) -> float:
@@ -102,6 +119,10 @@ def _settle(receive: Any) -> None:
     connection's reader may still be a package behind.
     """
     assert _eventually(lambda: max(abs(v) for v in receive.getActualQd()) == 0.0)
+
+
+def _tool_speed(receive: Any) -> float:
+    return float(np.linalg.norm(receive.getActualTCPSpeed()[:3]))
 
 
 def _timed(fn: Any, *args: Any) -> tuple[Any, float]:
@@ -144,8 +165,11 @@ def test_state_streams_at_500_hz_with_the_controller_clock(
     # The controller clock runs in real time (skipped cycles included), in 2 ms cycles.
     assert (stamps[-1] - stamps[0]) / elapsed == pytest.approx(1.0, abs=scaled(0.05))
     assert np.median(np.diff(stamps)) == pytest.approx(0.002, abs=1e-9)
-    # The client sees most packages (it keeps only the newest, so a busy reader skips some).
-    assert len(stamps) >= 250 / load_factor()
+    # Every package the client saw is stamped on the 2 ms grid; how many it saw is how busy
+    # this machine is (it keeps only the newest), which `auscult bench rig` reports.
+    cycles = np.diff(stamps) / CYCLE_S
+    assert_allclose(cycles, np.round(cycles), atol=1e-6)
+    assert np.all(cycles >= 1)
 
 
 def test_initial_state_is_home_and_running(ur: dict[str, Any]) -> None:
@@ -167,7 +191,7 @@ def test_sync_move_l_takes_trapezoid_time_and_reaches_the_target(ur: dict[str, A
         ok, elapsed = _timed(control.moveL, target, 0.25, 1.2, False)
     assert ok
     theory = trapezoid_s(0.112, 0.25, 1.2)  # 0.657 s, the reference's measured case
-    assert sampler.motion_time() == pytest.approx(theory, abs=PROFILE_TOL_S)
+    assert_motion_time(sampler, theory)
     assert theory - 0.005 <= elapsed <= theory + scaled(WALL_SLACK_S)
     peak = max(float(np.linalg.norm(s[3][:3])) for s in sampler.samples)
     assert peak == pytest.approx(0.25, abs=1e-6)  # cruises at the commanded tool speed
@@ -205,7 +229,7 @@ def test_sync_move_j_is_synchronised_and_timed(ur: dict[str, Any]) -> None:
         ok, elapsed = _timed(control.moveJ, target.tolist(), 1.05, 1.4, False)
     assert ok
     theory = trapezoid_s(0.5, 1.05, 1.4)  # the leading joint sets the time: 1.195 s
-    assert sampler.motion_time() == pytest.approx(theory, abs=PROFILE_TOL_S)
+    assert_motion_time(sampler, theory)
     assert theory - 0.005 <= elapsed <= theory + scaled(WALL_SLACK_S)
     for _, qd, _, _ in sampler.moving():  # every joint at the same fraction of its travel
         assert_allclose(qd / qd[0], [1.0, 0.5, -0.2, 0.0, 0.0, 0.6], atol=1e-6)
@@ -236,19 +260,20 @@ def test_stop_l_mid_move_brakes_along_the_line(ur: dict[str, Any]) -> None:
     target[0] -= 0.25
     with Sampler(receive) as sampler:
         assert control.moveL(target.tolist(), 0.25, 1.2, True)
-        time.sleep(0.5)  # accelerated (0.21 s) and cruising at 0.25 m/s
+        wait_until(lambda: _tool_speed(receive) > 0.25 - 1e-9, 10.0, "cruising at 0.25 m/s")
         control.stopL(1.0, True)
-        deadline = time.monotonic() + 2.0
-        while not control.isSteady() and time.monotonic() < deadline:
-            time.sleep(0.005)
+        wait_until(control.isSteady, 10.0, "the arm stopped")
+        _settle(receive)
     final = np.array(receive.getActualTCPPose())
-    # Braking starts at the first sample after the cruise that is slower than 0.25 m/s.
+    # From any sample while braking at 1 m/s^2, the arm travels v^2 / 2a more (31 mm from the
+    # cruise): the first braking sample the sampler caught, whenever the stop arrived.
     speeds = [float(np.linalg.norm(s[3][:3])) for s in sampler.samples]
     cruise_end = max(i for i, v in enumerate(speeds) if v > 0.25 - 1e-9)
-    _, _, pose, twist = sampler.samples[cruise_end]
+    _, _, pose, twist = sampler.samples[cruise_end + 1]
     v0 = float(np.linalg.norm(twist[:3]))
+    assert 0.0 < v0 < 0.25
     braking = float(np.linalg.norm(final[:3] - pose[:3]))
-    assert braking == pytest.approx(v0**2 / (2 * 1.0), abs=1e-3)  # v^2 / 2a: 31 mm
+    assert braking == pytest.approx(v0**2 / (2 * 1.0), abs=1e-3)
     assert final[0] > target[0] + 0.01  # stopped short of the target
     assert abs(final[1] - start[1]) < 1e-6  # still on the line (stopl brakes along the path)
     assert abs(final[2] - start[2]) < 1e-6
@@ -259,20 +284,26 @@ def test_async_stop_j_mid_move_brakes_every_joint_together(ur: dict[str, Any]) -
     q0 = np.array(receive.getActualQ())
     target = q0 + np.array([0.8, 0.0, 0.0, 0.0, 0.0, 0.8])
     assert control.moveJ(target.tolist(), 0.5, 2.0, True)
-    time.sleep(0.6)  # cruising at 0.5 rad/s after 0.25 s of acceleration
+    # Cruising at 0.5 rad/s after 0.25 s of acceleration.
+    wait_until(lambda: receive.getActualQd()[0] > 0.5 - 1e-6, 10.0, "cruising at 0.5 rad/s")
     qd = np.array(receive.getActualQd())
     assert qd[0] == pytest.approx(0.5, abs=1e-6)
-    tool_speed = float(np.linalg.norm(receive.getActualTCPSpeed()[:3]))
+    tool_speed = _tool_speed(receive)
     with Sampler(receive) as sampler:
         control.stopJ(2.0, True)
-        t0 = time.perf_counter()
-        while not control.isSteady() and time.perf_counter() - t0 < 2.0:
-            time.sleep(0.002)
-    braking = [s for s in sampler.moving() if np.abs(s[1]).max() < 0.5 - 1e-9]
-    stop_time = braking[-1][0] - braking[0][0] + CYCLE_S
+        wait_until(control.isSteady, 10.0, "the arm stopped")
+        _settle(receive)
     # ur_rtde 1.6.5's script runs an asynchronous stop as stopl(a) whatever the call, so the
-    # TCP (not the leading joint) brakes at 2 m/s^2.
-    assert stop_time == pytest.approx(tool_speed / 2.0, abs=PROFILE_TOL_S)
+    # TCP (not the leading joint) brakes at 2 m/s^2 (a stop in tool_speed / 2 s): measured in
+    # controller time between the braking samples clear of its first and last cycles.
+    braking = [
+        (s[0], float(np.linalg.norm(s[3][:3])))
+        for s in sampler.samples
+        if 0.01 < float(np.linalg.norm(s[3][:3])) < tool_speed - 0.01
+    ]
+    (t1, v1), (t2, v2) = braking[0], braking[-1]
+    assert t2 - t1 > 0.05  # most of the stop sampled
+    assert (v1 - v2) / (t2 - t1) == pytest.approx(2.0, abs=0.02)
     final = np.array(receive.getActualQ())
     assert final[0] < target[0] - 0.05
     assert final[0] - q0[0] == pytest.approx(final[5] - q0[5], abs=1e-9)  # synchronised
@@ -290,7 +321,12 @@ def test_servo_l_streaming_tracks_the_setpoints(ur: dict[str, Any]) -> None:
         control.waitPeriod(t_cycle)
     moving = np.array(receive.getActualTCPPose())
     assert 0.01 < moving[1] - start[1] < 0.04  # following, with the lookahead lag
-    time.sleep(0.6)  # the servo thread keeps converging on the last set-point
+    # The servo thread keeps converging on the last set-point.
+    wait_until(
+        lambda: np.allclose(receive.getActualTCPPose()[:3], last[:3], atol=1e-4),
+        10.0,
+        "the last set-point",
+    )
     control.servoStop(2.0)
     assert_allclose(receive.getActualTCPPose()[:3], last[:3], atol=1e-4)
 
@@ -299,13 +335,15 @@ def test_speed_l_holds_the_commanded_twist(ur: dict[str, Any]) -> None:
     receive, control = ur["receive"], ur["control"]
     start = np.array(receive.getActualTCPPose())
     assert control.speedL([0.05, 0.0, 0.0, 0.0, 0.0, 0.0], 0.5, 0.0)
-    time.sleep(0.4)  # 0.1 s ramp at 0.5 m/s^2, then constant
+    # A 0.1 s ramp at 0.5 m/s^2, then constant.
+    wait_until(lambda: _tool_speed(receive) > 0.05 - 1e-6, 10.0, "the commanded speed")
     assert_allclose(receive.getActualTCPSpeed(), [0.05, 0, 0, 0, 0, 0], atol=1e-6)
     control.speedStop(1.0)
     assert _eventually(control.isSteady)  # braking from 0.05 m/s at 1 m/s^2 takes 50 ms
     moved = np.array(receive.getActualTCPPose()) - start
-    # ~0.4 s at 0.05 m/s, plus however late speedStop arrives (0.6 s on a quiet machine).
-    assert 0.015 < moved[0] < 0.05 * (0.4 + scaled(0.6))
+    # At least the ramp (v^2 / 2a = 2.5 mm) and the braking (1.25 mm), plus the cruise until
+    # speedStop arrived (at most 0.6 s on a quiet machine, scaled for this one).
+    assert 0.0037 < moved[0] < 0.00375 + 0.05 * scaled(0.6)
     assert_allclose(moved[1:3], [0.0, 0.0], atol=1e-6)
 
 
@@ -318,8 +356,8 @@ def test_watchdog_stops_the_program_when_kicks_stop(ur: dict[str, Any]) -> None:
         assert control.kickWatchdog()
         time.sleep(0.01)
     assert control.isProgramRunning()
-    time.sleep(0.8)
-    assert not control.isProgramRunning()
+    # Unkicked for 0.5 s of controller time, the watchdog stops the program.
+    wait_until(lambda: not control.isProgramRunning(), 10.0, "the watchdog's stop")
     assert receive.getRuntimeState() == 1  # STOPPED
     assert not control.moveJ(HOME, 1.0, 1.0, False)  # refused while the program is stopped
     assert control.reuploadScript()
@@ -334,13 +372,13 @@ def test_protective_stop_unlock_reupload_then_moves_again(ur: dict[str, Any]) ->
     assert not control.isProgramRunning()
     with pytest.raises(RuntimeError, match="Cannot unlock protective stop"):
         dashboard.unlockProtectiveStop()  # refused during the refusal window
-    time.sleep(UNLOCK_REFUSAL_S + 0.05)
+    # The window is in the controller's time, and the stop came before its clock read now.
+    window_over = receive.getTimestamp() + UNLOCK_REFUSAL_S
+    wait_until(lambda: receive.getTimestamp() >= window_over, 30.0, "the refusal window")
     dashboard.unlockProtectiveStop()
     assert _eventually(lambda: not receive.isProtectiveStopped())
     assert control.reuploadScript()
-    deadline = time.monotonic() + 2.0
-    while not control.isProgramRunning() and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_until(control.isProgramRunning, 10.0, "the control script running")
     target = np.array(HOME) + np.array([0.1, 0, 0, 0, 0, 0])
     assert control.moveJ(target.tolist(), 1.0, 2.0, False)
     _settle(receive)
@@ -372,7 +410,7 @@ def test_injected_protective_stop_ends_a_sync_move(
 
     mover = threading.Thread(target=move)
     mover.start()
-    time.sleep(0.4)
+    wait_until(lambda: max(abs(v) for v in receive.getActualQd()) > 0.0, 10.0, "the move")
     ur_sim.command("protective_stop", reason="test")
     mover.join(timeout=5.0)
     assert result["ok"] is False
@@ -392,7 +430,7 @@ def test_speed_slider_scales_motion_time(ur: dict[str, Any]) -> None:
         ok, elapsed = _timed(control.moveJ, target.tolist(), 1.0, 2.0, False)
     assert ok
     theory = trapezoid_s(0.3, 1.0, 2.0) / 0.5  # time scaling by the slider fraction
-    assert sampler.motion_time() == pytest.approx(theory, abs=PROFILE_TOL_S)
+    assert_motion_time(sampler, theory)
     assert theory - 0.005 <= elapsed <= theory + scaled(WALL_SLACK_S)
     # A triangular profile peaking at sqrt(a d) = 0.775 rad/s, halved by the slider; the peak
     # falls between 2 ms samples (accelerating at 0.5 rad/s^2 scaled: 1 mrad/s per cycle).
