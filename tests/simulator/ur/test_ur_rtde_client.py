@@ -169,7 +169,7 @@ def test_state_streams_at_500_hz_with_the_controller_clock(
     # this machine is (it keeps only the newest), which `auscult bench rig` reports.
     cycles = np.diff(stamps) / CYCLE_S
     assert_allclose(cycles, np.round(cycles), atol=1e-6)
-    assert np.all(cycles >= 1)
+    assert np.all(np.round(cycles) >= 1)
 
 
 def test_initial_state_is_home_and_running(ur: dict[str, Any]) -> None:
@@ -303,7 +303,8 @@ def test_async_stop_j_mid_move_brakes_every_joint_together(ur: dict[str, Any]) -
     ]
     (t1, v1), (t2, v2) = braking[0], braking[-1]
     assert t2 - t1 > 0.05  # most of the stop sampled
-    assert (v1 - v2) / (t2 - t1) == pytest.approx(2.0, abs=0.02)
+    stop_time = tool_speed / ((v1 - v2) / (t2 - t1))
+    assert stop_time == pytest.approx(tool_speed / 2.0, abs=PROFILE_TOL_S)
     final = np.array(receive.getActualQ())
     assert final[0] < target[0] - 0.05
     assert final[0] - q0[0] == pytest.approx(final[5] - q0[5], abs=1e-9)  # synchronised
@@ -321,13 +322,18 @@ def test_servo_l_streaming_tracks_the_setpoints(ur: dict[str, Any]) -> None:
         control.waitPeriod(t_cycle)
     moving = np.array(receive.getActualTCPPose())
     assert 0.01 < moving[1] - start[1] < 0.04  # following, with the lookahead lag
-    # The servo thread keeps converging on the last set-point.
+    # The servo thread keeps converging on the last set-point (where braking from under
+    # 2 mm/s at 2 m/s^2 adds a micrometre).
     wait_until(
-        lambda: np.allclose(receive.getActualTCPPose()[:3], last[:3], atol=1e-4),
+        lambda: (
+            np.allclose(receive.getActualTCPPose()[:3], last[:3], atol=1e-4)
+            and _tool_speed(receive) < 0.002
+        ),
         10.0,
         "the last set-point",
     )
     control.servoStop(2.0)
+    _settle(receive)
     assert_allclose(receive.getActualTCPPose()[:3], last[:3], atol=1e-4)
 
 
