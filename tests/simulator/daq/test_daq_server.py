@@ -5,6 +5,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from virtual_rig import wait_until
 
 from rig.daq.config import DaqConfig
 from rig.daq.driver import DistanceSensor
@@ -76,8 +77,17 @@ def test_dropout_times_out_then_recovers(server: DaqServer) -> None:
         server.inject_dropout(0.1)
         with pytest.raises(DeviceTimeoutError, match="did not answer"):
             sensor.read()
-        time.sleep(0.1)
+        wait_until(lambda: _answers(sensor), 5.0, "the DAQ answering again")
         assert sensor.read().in_range
+
+
+def _answers(sensor: DistanceSensor) -> bool:
+    """Whether the DAQ answers a read now (its dropout over)."""
+    try:
+        sensor.read()
+    except DeviceTimeoutError:
+        return False
+    return True
 
 
 def test_stuck_rail_reads_out_of_range(server: DaqServer) -> None:

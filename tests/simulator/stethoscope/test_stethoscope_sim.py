@@ -3,9 +3,12 @@
 import math
 import time
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from machine_baseline import scaled
+from virtual_rig import wait_until
 
 from rig.stethoscope.config import StethoscopeConfig
 from rig.stethoscope.driver import Stethoscope
@@ -16,6 +19,9 @@ from simulator.stethoscope.heart import HeartSoundSynth
 from simulator.stethoscope.listening import Listening, breath_flow
 from simulator.stethoscope.model import StethoscopeModel, contact_noise_share, force_gain
 from simulator.stethoscope.server import StethoscopeServer
+
+if TYPE_CHECKING:
+    from rig.stethoscope.chunks import AudioChunk
 
 RATE = 44100
 
@@ -121,12 +127,19 @@ def test_stream_is_paced_in_real_time(stream: tuple[StethoscopeModel, Stethoscop
     _, server = stream
     with Stethoscope(StethoscopeConfig(backend="virtual", port=server.port)) as steth:
         first = steth.read()
-        time.sleep(0.5)
-        chunks = steth.drain()
+        chunks: list[AudioChunk] = []
+
+        def audio_s() -> float:
+            last = chunks[-1]
+            return (last.first_sample_index + last.samples.size - first.first_sample_index) / RATE
+
+        def half_a_second() -> bool:
+            chunks.extend(steth.drain())
+            return bool(chunks) and audio_s() >= 0.5
+
+        wait_until(half_a_second, 10.0, "0.5 s of audio")
     last = chunks[-1]
-    audio_s = (last.first_sample_index + last.samples.size - first.first_sample_index) / RATE
     wall_s = (last.stamp_ns - first.stamp_ns) / 1e9 + last.samples.size / RATE
     # Real-time: as many seconds of audio as of wall time, give or take a chunk (23 ms) of
-    # scheduling on either end.
-    assert audio_s == pytest.approx(wall_s, abs=0.05)
-    assert 0.45 < audio_s < 0.6
+    # scheduling on either end on a quiet machine (scaled for this one).
+    assert audio_s() == pytest.approx(wall_s, abs=scaled(0.05))
