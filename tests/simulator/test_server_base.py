@@ -77,15 +77,18 @@ def test_start_twice_is_refused_and_stop_twice_is_harmless() -> None:
     server.stop()
 
 
+WEDGED_LOOPS = 10
+
+
 class _Wedged(ServerBase):
-    """Two loops that ignore the stop flag until released."""
+    """Loops that ignore the stop flag until released."""
 
     def __init__(self) -> None:
         super().__init__()
         self.gate = threading.Event()
 
     def _bind(self) -> list[Loop]:
-        return [("wedged-1", self.gate.wait), ("wedged-2", self.gate.wait)]
+        return [(f"wedged-{i}", self.gate.wait) for i in range(WEDGED_LOOPS)]
 
     def _release(self) -> None:
         self.gate.set()
@@ -97,4 +100,5 @@ def test_stop_waits_for_all_loops_against_one_deadline(monkeypatch: pytest.Monke
     server.start()
     begin = time.monotonic()
     server.stop()
-    assert time.monotonic() - begin < 0.35  # one deadline, not 0.2 s per loop
+    # One deadline (0.2 s), not 0.2 s per loop (2 s): the margin between is for a busy machine.
+    assert time.monotonic() - begin < 0.2 * WEDGED_LOOPS / 2
