@@ -9,10 +9,10 @@ The data below was recorded from the 1.6.5 wheel on the wire (``reference/ur_rtd
 from __future__ import annotations
 
 import re
-import time
 from typing import TYPE_CHECKING
 
 import pytest
+from virtual_rig import wait_until
 
 from simulator.ur.control_script import HANDLED_COMMANDS, REALTIME_COMMANDS
 
@@ -106,7 +106,13 @@ def recorded(ur_sim: SimulatorProcess) -> dict[str, object]:
         control.stopScript()
         control.disconnect()
         receive.disconnect()
-    time.sleep(0.05)
+    # Leave the simulator as found: these clients gone from its connected ones.
+    mine = {c["client"] for c in clients}
+    wait_until(
+        lambda: not mine & {c["client"] for c in ur_sim.command("recipes")["clients"]},
+        10.0,
+        "the contract's clients disconnected",
+    )
     return {"clients": sorted(clients, key=lambda c: c["client"]), "script": script}
 
 
