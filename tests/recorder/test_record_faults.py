@@ -164,22 +164,26 @@ def test_ctrl_c_stops_the_robot_and_finishes_the_file(
 ) -> None:
     side = virtual_rig.side
     moving_seen: list[float] = []
+    finished = threading.Event()
 
     def interrupt_when_moving() -> None:
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline:
+        # Watches for as long as the recording runs (a busy machine may take a minute to reach
+        # the first move); a recording that ends without moving fails the test below.
+        while not finished.wait(0.02):
             qd = np.abs(side.state()["robot"]["qd"])
             if float(qd.max()) > 0.05:
                 moving_seen.append(float(qd.max()))
                 os.kill(os.getpid(), signal.SIGINT)
                 return
-            time.sleep(0.02)
 
     observer = Observer(on_status_hooks=[_after_start(0.0, interrupt_when_moving)])
-    with pytest.raises(KeyboardInterrupt):
-        record_session(
-            ready_rig, RecordOptions(subject_id="S953", out_dir=tmp_path), observer.status
-        )
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            record_session(
+                ready_rig, RecordOptions(subject_id="S953", out_dir=tmp_path), observer.status
+            )
+    finally:
+        finished.set()
     assert moving_seen  # the interrupt came during the move home
     wait_until(  # braked and at rest
         lambda: float(np.abs(side.state()["robot"]["qd"]).max()) < 1e-3,
