@@ -165,16 +165,20 @@ def test_ctrl_c_stops_the_robot_and_finishes_the_file(
     side = virtual_rig.side
     moving_seen: list[float] = []
     finished = threading.Event()
+    watcher_errors: list[Exception] = []
 
     def interrupt_when_moving() -> None:
         # Watches for as long as the recording runs (a busy machine may take a minute to reach
         # the first move); a recording that ends without moving fails the test below.
-        while not finished.wait(0.02):
-            qd = np.abs(side.state()["robot"]["qd"])
-            if float(qd.max()) > 0.05:
-                moving_seen.append(float(qd.max()))
-                os.kill(os.getpid(), signal.SIGINT)
-                return
+        try:
+            while not finished.wait(0.02):
+                qd = np.abs(side.state()["robot"]["qd"])
+                if float(qd.max()) > 0.05:
+                    moving_seen.append(float(qd.max()))
+                    os.kill(os.getpid(), signal.SIGINT)
+                    return
+        except Exception as err:  # noqa: BLE001 - a watcher that died must say why
+            watcher_errors.append(err)
 
     observer = Observer(on_status_hooks=[_after_start(0.0, interrupt_when_moving)])
     try:
@@ -184,6 +188,7 @@ def test_ctrl_c_stops_the_robot_and_finishes_the_file(
             )
     finally:
         finished.set()
+        assert not watcher_errors, watcher_errors
     assert moving_seen  # the interrupt came during the move home
     wait_until(  # braked and at rest
         lambda: float(np.abs(side.state()["robot"]["qd"]).max()) < 1e-3,
