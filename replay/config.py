@@ -170,6 +170,14 @@ class MonitorConfig:
     """F/T and spring forces may differ by tolerance + fraction x force ..."""
     crosscheck_hold_s: float = 0.15
     """... for at most this long (the two sensors are sampled at different instants)."""
+    crosscheck_shift_n: float = 0.75
+    """Once a contact has settled, their difference may move by this + fraction x the force's
+    change: a drifting F/T zero (2.5 N/s in the safety bench) is seen at 0.75 N, not 3.5 N. The
+    sensors' noise is 0.03 N each and the loop holds the force within a few per cent, so a
+    healthy contact stays well under it."""
+    crosscheck_shift_hold_s: float = 0.1
+    crosscheck_settle_s: float = 0.3
+    """The difference averaged over the first this-long of a contact is the shift's baseline."""
     audio_stale_s: float = 0.5
     """Audio arrives in ~25 ms chunks; half a second without one is a lost stream."""
     setpoint_excess_n: float = 2.5
@@ -202,6 +210,9 @@ class MonitorConfig:
         _MONITORS.check_range("crosscheck_tolerance_n", self.crosscheck_tolerance_n, 0.1, 20.0)
         _MONITORS.check_range("crosscheck_fraction", self.crosscheck_fraction, 0.0, 1.0)
         _MONITORS.check_range("crosscheck_hold_s", self.crosscheck_hold_s, 0.0, 2.0)
+        _MONITORS.check_range("crosscheck_shift_n", self.crosscheck_shift_n, 0.1, 20.0)
+        _MONITORS.check_range("crosscheck_shift_hold_s", self.crosscheck_shift_hold_s, 0.0, 2.0)
+        _MONITORS.check_range("crosscheck_settle_s", self.crosscheck_settle_s, 0.01, 5.0)
         _MONITORS.check_range("audio_stale_s", self.audio_stale_s, 0.05, 10.0)
         _MONITORS.check_range("setpoint_excess_n", self.setpoint_excess_n, 0.5, 20.0)
         _MONITORS.check_range("setpoint_excess_s", self.setpoint_excess_s, 0.0, 1.0)

@@ -11,7 +11,8 @@ monitor                trips when
 =====================  =========================================================================
 ``ft_ceiling``         any F/T record's force (after the bias taken in the air) exceeds the
                        ceiling, or a record carries an error status
-``ft_crosscheck``      F/T and spring forces disagree beyond tolerance for longer than a hold
+``ft_crosscheck``      F/T and spring forces disagree beyond tolerance for longer than a hold,
+                       or move apart during a settled contact (a drifting zero, a stuck sensor)
 ``stale``              F/T, distance sensor, spring loop, servo, audio or arm state is older than
                        its bound
 ``spring``             compression beyond its maximum, the distance sensor at a rail, or a
@@ -32,6 +33,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from replay.force_loop import LoopMode
 from replay.safety import Trip
 from rig.errors import DeviceError
 from rig.mightyzap.protocol import ErrorBit
@@ -41,7 +43,7 @@ from rig.ur.states import RuntimeState, SafetyMode
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from replay.force_loop import SpringForceLoop
+    from replay.force_loop import LoopSample, SpringForceLoop
     from replay.robot_stream import RobotStream
     from replay.safety import SafetyStop
     from replay.servo_bus import ServoBus
@@ -191,7 +193,20 @@ class FtMonitor:
 
 
 class CrossCheckMonitor:
-    """``ft_crosscheck``: the F/T and the springs must tell the same contact force."""
+    """``ft_crosscheck``: the F/T and the springs must tell the same contact force.
+
+    Two checks, because the two ways they come to disagree differ in speed:
+
+    - *absolute*: the forces differ by more than ``tolerance_n`` + ``fraction`` x force for
+      ``hold_s``. It allows for the springs' calibration and the sensors' sampling instants,
+      so on its own a drifting F/T zero goes unseen until it is 3.5 N off at 5 N;
+    - *shift*: once the contact has settled (``settle_s`` in contact while regulating), the
+      disagreement of that moment is the baseline, and it may move by at most ``shift_n`` +
+      ``fraction`` x the smaller of the two forces' own changes for ``shift_hold_s``. A real
+      change of force moves both sensors (by their gains, hence the fraction); a zero drift, a
+      stuck distance sensor or a slipping spring moves one alone. The baseline is dropped when
+      the contact ends, so each contact is judged against itself.
+    """
 
     name = "ft_crosscheck"
 
@@ -203,6 +218,9 @@ class CrossCheckMonitor:
         tolerance_n: float,
         fraction: float,
         hold_s: float,
+        shift_n: float,
+        shift_hold_s: float,
+        settle_s: float,
         rate_hz: float,
     ) -> None:
         self.ft = ft
@@ -210,9 +228,17 @@ class CrossCheckMonitor:
         self.tolerance_n = tolerance_n
         self.fraction = fraction
         self.hold_s = hold_s
+        self.shift_n = shift_n
+        self.shift_hold_s = shift_hold_s
+        self.settle_s = settle_s
         self.rate_hz = rate_hz
         self._since_ns: int | None = None
-        self.max_difference_n = 0.0
+        self._shift_since_ns: int | None = None
+        self._settling: list[tuple[float, float]] = []
+        self._settle_start_ns: int | None = None
+        self._baseline: tuple[float, float] | None = None
+        """(F/T force, spring force) averaged over the settling window."""
+        self._max_shift_n = 0.0
 
     def check(self) -> Trip | None:
         """Compare the newest values of both."""
@@ -221,10 +247,12 @@ class CrossCheckMonitor:
             return None
         spring = sample.force_n
         ft = self.ft.axial_force_n
-        difference = abs(ft - spring)
-        self.max_difference_n = max(self.max_difference_n, difference)
-        limit = self.tolerance_n + self.fraction * max(abs(ft), spring)
         now = time.monotonic_ns()
+        return self._absolute(ft, spring, now) or self._shift(sample, ft, spring, now)
+
+    def _absolute(self, ft: float, spring: float, now: int) -> Trip | None:
+        difference = abs(ft - spring)
+        limit = self.tolerance_n + self.fraction * max(abs(ft), spring)
         if difference <= limit:
             self._since_ns = None
             return None
@@ -240,6 +268,55 @@ class CrossCheckMonitor:
                 f"the F/T sensor ({ft:.1f} N) and the spring compression ({spring:.1f} N) "
                 f"disagree by {difference:.1f} N for over {self.hold_s:g} s: stopped. Check the "
                 "distance sensor, the springs and the F/T calibration"
+            ),
+            stamp_ns=now,
+        )
+
+    def _shift(self, sample: LoopSample, ft: float, spring: float, now: int) -> Trip | None:
+        if not (sample.in_contact and sample.mode is LoopMode.REGULATE):
+            if self._baseline is not None:  # a contact ended: its margin, for tuning
+                _log.info(
+                    "ft_crosscheck: F/T and springs moved apart by at most %.2f N during the "
+                    "contact (allowed %.2f N + %.0f %% of the force's change)",
+                    self._max_shift_n,
+                    self.shift_n,
+                    100 * self.fraction,
+                )
+            self._max_shift_n = 0.0
+            self._settling.clear()
+            self._settle_start_ns = None
+            self._baseline = None
+            self._shift_since_ns = None
+            return None
+        if self._baseline is None:
+            if self._settle_start_ns is None:
+                self._settle_start_ns = now
+            self._settling.append((ft, spring))
+            if (now - self._settle_start_ns) / 1e9 >= self.settle_s:
+                ft0, spring0 = np.mean(self._settling, axis=0)
+                self._baseline = (float(ft0), float(spring0))
+            return None
+        ft0, spring0 = self._baseline
+        shift = abs((ft - spring) - (ft0 - spring0))
+        self._max_shift_n = max(self._max_shift_n, shift)
+        limit = self.shift_n + self.fraction * min(abs(ft - ft0), abs(spring - spring0))
+        if shift <= limit:
+            self._shift_since_ns = None
+            return None
+        if self._shift_since_ns is None:
+            self._shift_since_ns = now
+        if (now - self._shift_since_ns) / 1e9 < self.shift_hold_s:
+            return None
+        return Trip(
+            monitor=self.name,
+            value=shift,
+            limit=limit,
+            message=(
+                f"the F/T sensor ({ft0:.1f} -> {ft:.1f} N) and the spring compression "
+                f"({spring0:.1f} -> {spring:.1f} N) moved apart by {shift:.1f} N during the "
+                "contact: stopped. One of them is wrong: an F/T zero drift, a stuck distance "
+                "sensor or a slipping spring. Re-bias the F/T in the air and check the distance "
+                "sensor before replaying again"
             ),
             stamp_ns=now,
         )

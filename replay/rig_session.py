@@ -201,7 +201,9 @@ class ReplayRig:
             self.ft_monitor,
             CrossCheckMonitor(
                 self.ft_monitor, self.loop, tolerance_n=cfg.crosscheck_tolerance_n,
-                fraction=cfg.crosscheck_fraction, hold_s=cfg.crosscheck_hold_s, rate_hz=100.0,
+                fraction=cfg.crosscheck_fraction, hold_s=cfg.crosscheck_hold_s,
+                shift_n=cfg.crosscheck_shift_n, shift_hold_s=cfg.crosscheck_shift_hold_s,
+                settle_s=cfg.crosscheck_settle_s, rate_hz=100.0,
             ),
             StaleMonitor(
                 ft=self.ft, loop=self.loop, bus=self.bus, robot=self.stream,

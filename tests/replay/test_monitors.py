@@ -158,19 +158,28 @@ def test_ft_ceiling_checks_every_record_after_the_bias() -> None:
     assert status.monitor == "ft_status"
 
 
-def test_crosscheck_needs_a_lasting_disagreement() -> None:
+def _crosscheck(loop: FakeLoop, **changes: float) -> tuple[FtMonitor, CrossCheckMonitor]:
     ft_monitor = FtMonitor(FakeFt(queue=[_ft(0.0)]), ceiling_n=20.0, rate_hz=1.0)  # type: ignore[arg-type]
     ft_monitor.check()
     ft_monitor.take_bias()
+    limits = {
+        "tolerance_n": 2.0, "fraction": 0.3, "hold_s": 0.05, "shift_n": 0.75,
+        "shift_hold_s": 0.05, "settle_s": 0.05,
+    }  # fmt: skip
+    limits.update(changes)
+    return ft_monitor, CrossCheckMonitor(ft_monitor, loop, rate_hz=100.0, **limits)  # type: ignore[arg-type]
+
+
+def _settle(monitor: CrossCheckMonitor) -> None:
+    """Past the settling window: the baseline is taken."""
+    assert monitor.check() is None
+    time.sleep(0.06)
+    assert monitor.check() is None
+
+
+def test_crosscheck_needs_a_lasting_disagreement() -> None:
     loop = FakeLoop(latest=_sample(0.0055))  # springs: 4.95 N
-    monitor = CrossCheckMonitor(
-        ft_monitor,
-        loop,
-        tolerance_n=2.0,
-        fraction=0.3,
-        hold_s=0.05,
-        rate_hz=100.0,  # type: ignore[arg-type]
-    )
+    ft_monitor, monitor = _crosscheck(loop, shift_n=20.0)  # the absolute check alone
     ft_monitor.axial_force_n = 5.5
     assert monitor.check() is None  # agree within 2 N + 30 %
     ft_monitor.axial_force_n = 12.0
@@ -181,6 +190,59 @@ def test_crosscheck_needs_a_lasting_disagreement() -> None:
     assert trip.monitor == "ft_crosscheck"
     ft_monitor.axial_force_n = 5.0
     assert monitor.check() is None  # agreement resets the hold
+
+
+def test_crosscheck_sees_a_drifting_zero_long_before_the_absolute_tolerance() -> None:
+    loop = FakeLoop(latest=_sample(0.0055))  # springs: 4.95 N
+    ft_monitor, monitor = _crosscheck(loop)
+    ft_monitor.axial_force_n = 5.6  # a calibration offset of 0.65 N: the baseline keeps it
+    _settle(monitor)
+    ft_monitor.axial_force_n = 5.6 - 0.7  # the zero drifted 0.7 N: inside 0.75 N
+    assert monitor.check() is None
+    time.sleep(0.06)
+    assert monitor.check() is None
+    ft_monitor.axial_force_n = 5.6 - 0.9  # 0.9 N: far inside the absolute 3.5 N, but a shift
+    assert monitor.check() is None  # not yet held
+    time.sleep(0.06)
+    trip = monitor.check()
+    assert trip is not None
+    assert trip.value == pytest.approx(0.9, abs=1e-9)
+    assert trip.limit == pytest.approx(0.75, abs=1e-9)  # the springs did not move
+    assert "moved apart" in trip.message
+
+
+def test_crosscheck_shift_allows_a_real_change_of_force() -> None:
+    loop = FakeLoop(latest=_sample(0.0055))  # 4.95 N
+    ft_monitor, monitor = _crosscheck(loop)
+    ft_monitor.axial_force_n = 4.95
+    _settle(monitor)
+    # The patient breathes into the probe: 3 N more on both, the F/T's gain 10 % higher.
+    loop.latest = _sample(0.0055 + 3.0 / 900.0)
+    ft_monitor.axial_force_n = 4.95 + 3.3
+    assert monitor.check() is None
+    time.sleep(0.06)
+    assert monitor.check() is None  # 0.3 N shift against 0.75 + 0.3 x 3 N
+
+
+def test_crosscheck_shift_judges_each_contact_against_itself() -> None:
+    loop = FakeLoop(latest=_sample(0.0055))
+    ft_monitor, monitor = _crosscheck(loop)
+    ft_monitor.axial_force_n = 4.95
+    _settle(monitor)
+    loop.latest = _sample(0.0)  # contact ends: the baseline goes
+    ft_monitor.axial_force_n = 0.0
+    assert monitor.check() is None
+    loop.latest = _sample(0.0055)  # a new contact, the F/T now 1.5 N above the springs
+    ft_monitor.axial_force_n = 6.45
+    _settle(monitor)
+    time.sleep(0.06)
+    assert monitor.check() is None  # its own baseline: no shift
+    ft_monitor.axial_force_n = 4.95  # back to the old difference: a 1.5 N shift
+    assert monitor.check() is None
+    time.sleep(0.06)
+    trip = monitor.check()
+    assert trip is not None
+    assert trip.value == pytest.approx(1.5, abs=1e-9)
 
 
 def _stale(**changes: Any) -> tuple[StaleMonitor, dict[str, Any]]:
