@@ -63,7 +63,6 @@ from processing.registration.params import Mode, RegistrationParams
 from processing.registration.register import register_views
 from processing.registration.surface import merge_surface
 from processing.targets import build_targets
-from rig.scan_poses import scan_poses
 from simulator.bodies import load_mesh_body, make_body
 from simulator.bodies.shipped_meshes import MAKEHUMAN_DIR, MAKEHUMAN_MESHES
 
@@ -169,22 +168,14 @@ def scan_views(
     rig: vs.VirtualRig, *, height_m: float, frames: int, fps: float, t0_s: float
 ) -> list[ScanView]:
     """The paper's five poses, each captured for ``frames`` frames at ``fps``, fused."""
-    assert rig.placed is not None
-    poses = scan_poses(rig.placed.T_base_chest, rig.T_tool0_camera_nominal, height_m=height_m)
-    period = frames / fps + 2.0
-    caps = [
-        vs.capture(
-            rig,
-            p.T_base_tool0,
-            index=i,
-            label=p.name,
-            frames=frames,
-            fps=fps,
-            t0_s=t0_s + i * period,
-            stamp0_ns=1_750_000_000_000_000_000 + round(i * period * 1e9),
-        )
-        for i, p in enumerate(poses)
-    ]
+    caps = vs.scan_captures(
+        rig,
+        height_m=height_m,
+        frames_per_pose=frames,
+        fps=fps,
+        t0_s=t0_s,
+        pose_period_s=frames / fps + 2.0,
+    )
     return vs.views_of(caps, rig.session_camera)
 
 

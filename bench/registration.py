@@ -81,10 +81,11 @@ class Row:
     failed: str = ""
 
 
-def _truth(rig: vs.VirtualRig) -> Truth:
+def _truth(rig: vs.VirtualRig, captures: Sequence[vs.Capture]) -> Truth:
     gt = vs.ground_truth(rig)
     assert rig.placed is not None
     return Truth(
+        camera_poses={c.index: c.T_base_camera_true for c in captures},
         T_tool0_camera=rig.T_tool0_camera_true,
         targets={s.name: s.position for s in gt.sites},
         target_normals={s.name: s.normal for s in gt.sites},
@@ -94,10 +95,12 @@ def _truth(rig: vs.VirtualRig) -> Truth:
     )
 
 
-def _pose_error(poses: list[Matrix], views: list[ScanView], X_true: Matrix) -> tuple[float, float]:
+def _pose_error(poses: list[Matrix], views: list[ScanView], truth: Truth) -> tuple[float, float]:
     e = []
     for T, v in zip(poses, views, strict=True):
-        D = invert(v.T_base_tool0 @ X_true) @ T
+        T_true = truth.camera_pose(v)
+        assert T_true is not None  # every bench scan knows its true hand-eye
+        D = invert(T_true) @ T
         e.append(
             (float(np.linalg.norm(D[:3, 3])) * 1000.0, math.degrees(rotation_angle(D[:3, :3])))
         )
@@ -156,7 +159,7 @@ def renderer_scan(
     )
     return BenchScan(
         views=vs.views_of(caps, rig.session_camera),
-        truth=_truth(rig),
+        truth=_truth(rig, caps),
         X_true=rig.T_tool0_camera_true,
         X_nominal=rig.T_tool0_camera_nominal,
     )
@@ -304,7 +307,7 @@ def run_scan(
 
 
 def speed(
-    views: list[ScanView], X: Matrix, X_true: Matrix, runs: int, params: RegistrationParams
+    views: list[ScanView], X: Matrix, truth: Truth, runs: int, params: RegistrationParams
 ) -> dict[str, Any]:
     """Multiway and the Open3D recipe alternately on the same views: medians and accuracies.
 
@@ -328,8 +331,8 @@ def speed(
     wall = time.perf_counter() - wall0
     others = max(0.0, _machine_busy_s() - load0 - (time.process_time() - cpu0))
     cores = os.cpu_count() or 1
-    o_mm, o_deg = _pose_error(ours_poses, views, X_true)
-    b_mm, b_deg = _pose_error(base_poses, views, X_true)
+    o_mm, o_deg = _pose_error(ours_poses, views, truth)
+    b_mm, b_deg = _pose_error(base_poses, views, truth)
     return {
         "views": len(views),
         "resolution": list(views[0].depth_m.shape[::-1]),
@@ -535,7 +538,7 @@ def run_registration(
             if source == "sessions"
             else renderer_scan(vs.load_body(body, 0), height_mm=300, seed=0, frames=frames_per_pose)
         )
-        timing = speed(one.views, one.X_true, one.X_true, speed_runs, params)
+        timing = speed(one.views, one.X_true, one.truth, speed_runs, params)
         _print_speed(timing)
         (out / "registration-speed.json").write_text(
             json.dumps(_json_safe(timing), indent=2, allow_nan=False) + "\n"
@@ -565,11 +568,11 @@ def run_registration(
                     scan.views, scan.truth, height_mm=h, seed=seed, X_used=X_used, params=params
                 )
                 if not spd and h == 300:
-                    spd = speed(scan.views, X_cal, scan.X_true, speed_runs, params)
+                    spd = speed(scan.views, X_cal, scan.truth, speed_runs, params)
                 done += 1
                 bar(done, len(heights) * seeds)
     if not spd and scan is not None:
-        spd = speed(scan.views, X_cal, scan.X_true, speed_runs, params)
+        spd = speed(scan.views, X_cal, scan.truth, speed_runs, params)
     summary = _summary(rows)
     _print(summary, cal_report, spd)
     doc = {

@@ -2,12 +2,16 @@
 
 ``auscult bench registration`` and the processing tests need many scans of a phantom with known
 truth: bodies placed on the bed, the paper's scan poses reached by the robot with the *nominal*
-hand-eye while the camera truly sits at ``T_tool0_camera_true`` (the rig's mounting error), the
-virtual L515's noise and breathing. This module produces exactly what a recording would hold
-(uint16 mm depth frames, colour frames, flange poses, world times) without the device servers,
-and turns it into :class:`processing.views.ScanView` through the same fusion the session loader
-uses. ``auscult sim session`` (the virtual rig's sample sessions) records the same scenes through
-the real drivers; this is the shortcut for benchmarks that need hundreds of them.
+hand-eye while the camera truly sits at ``T_tool0_camera_true`` (the rig's mounting error), an
+arm whose true geometry differs from its controller's (``simulator.ur.kinematic_error``: the
+flange a capture records is not where the camera was rendered from), the virtual L515's noise
+and breathing. Scans are planned around the chest point the operator knows
+(``PlacedBody.T_base_chest_planned``), never the true one. This module produces exactly what
+a recording would hold (uint16 mm depth frames, colour frames, flange poses, world times)
+without the device servers, and turns it into :class:`processing.views.ScanView` through the
+same fusion the session loader uses. ``auscult sim session`` (the virtual rig's sample
+sessions) records the same scenes through the real drivers; this is the shortcut for
+benchmarks that need hundreds of them.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy.typing as npt
 
 from formats.calibration_target import DEFAULT_TARGET, CharucoTarget
 from formats.errors import AuscultError
-from formats.geometry import Matrix, invert
+from formats.geometry import Matrix, Vector, invert
 from processing.depth_fusion import (
     BREATH_WINDOW_S,
     breathing_offsets_mm,
@@ -41,6 +45,7 @@ from simulator.calibration_routine import board_on_bed, look_at_camera
 from simulator.ground_truth import GroundTruth, compute_ground_truth
 from simulator.l515.sensors import l515_camera_model
 from simulator.l515.simulator import L515Simulator
+from simulator.ur.kinematic_error import NO_ERROR, KinematicError, quantise_joints
 from simulator.world.mounting import hand_eye_error
 
 if TYPE_CHECKING:
@@ -79,6 +84,8 @@ class VirtualRig:
         What the rig config says (CAD): the robot plans with it, sessions record it.
     board : CharucoTarget or None
         The calibration board, with its sheet's pose ``T_base_quad``.
+    robot : KinematicError
+        The arm's true geometry (:data:`~simulator.ur.kinematic_error.NO_ERROR`: a perfect arm).
 
     """
 
@@ -86,6 +93,7 @@ class VirtualRig:
     sim: L515Simulator
     T_tool0_camera_true: Matrix
     T_tool0_camera_nominal: Matrix
+    robot: KinematicError = NO_ERROR
     board: CharucoTarget | None = None
     T_base_quad: Matrix | None = None
 
@@ -122,10 +130,15 @@ def make_rig(
     hand_eye_error_mm: float = 2.0,
     hand_eye_error_deg: float = 0.5,
     error_seed: int = 0,
+    robot_error_seed: int | None = 0,
     depth_resolution: tuple[int, int] = (1024, 768),
     color_resolution: tuple[int, int] = (1280, 720),
 ) -> VirtualRig:
-    """A scan scene: ``body`` (from :func:`load_body`) placed with ``placement_seed``."""
+    """A scan scene: ``body`` (from :func:`load_body`) placed with ``placement_seed``.
+
+    ``robot_error_seed`` is the arm's serial (:func:`arm`): the same for every scene of a
+    study, as a clinic has one arm; ``None`` is a perfect arm.
+    """
     placed = place_body(body, seed=placement_seed, breathing=breathing)  # type: ignore[arg-type]
     camera = l515_camera_model(
         depth_resolution=depth_resolution, color_resolution=color_resolution, seed=camera_seed
@@ -136,7 +149,13 @@ def make_rig(
         sim=L515Simulator(placed.scene, camera, seed=noise_seed),
         T_tool0_camera_true=true,
         T_tool0_camera_nominal=nominal,
+        robot=arm(robot_error_seed),
     )
+
+
+def arm(robot_error_seed: int | None) -> KinematicError:
+    """The arm with serial ``robot_error_seed`` (``None``: a perfect one)."""
+    return NO_ERROR if robot_error_seed is None else KinematicError.draw(robot_error_seed)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -155,7 +174,7 @@ class Capture:
 
 def capture(
     rig: VirtualRig,
-    T_base_tool0: Matrix,
+    q: npt.ArrayLike,
     *,
     index: int,
     label: str,
@@ -164,8 +183,13 @@ def capture(
     stamp0_ns: int,
     fps: float = 30.0,
 ) -> Capture:
-    """Render the view of a flange pose and derive ``frames`` noisy, breathing frames from it."""
-    T_true = T_base_tool0 @ rig.T_tool0_camera_true
+    """Render the view of the arm at joints ``q``; ``frames`` noisy, breathing frames of it.
+
+    The capture records what the controller reports (the nominal kinematics of the encoder
+    readings); the camera is rendered from where the arm truly put it.
+    """
+    T_base_tool0 = fk(quantise_joints(q))
+    T_true = rig.robot.true_tool0(q) @ rig.T_tool0_camera_true
     clean = rig.sim.render(T_true)
     field = rig.placed.breathing if rig.placed is not None else None
     depth, color, stamps, times = [], [], [], []
@@ -194,18 +218,26 @@ def scan_captures(
     *,
     height_m: float,
     frames_per_pose: int = 10,
+    fps: float = 30.0,
     t0_s: float = 0.0,
     pose_period_s: float = 4.0,
     stamp0_ns: int = 1_750_000_000_000_000_000,
 ) -> list[Capture]:
-    """The paper's five scan poses at ``height_m``, planned with the nominal hand-eye."""
+    """The paper's five scan poses at ``height_m`` round the planned chest point.
+
+    Planned as the recorder plans them: with the nominal hand-eye, around the chest point the
+    operator knows (the body's random placement shows in the views, as in the paper).
+    """
     if rig.placed is None:
         raise AuscultError("a scan needs a body on the bed")
-    poses = scan_poses(rig.placed.T_base_chest, rig.T_tool0_camera_nominal, height_m=height_m)
+    poses = scan_poses(
+        rig.placed.T_base_chest_planned, rig.T_tool0_camera_nominal, height_m=height_m
+    )
     return _captures_at(
         rig,
-        [(p.name, p.T_base_tool0) for p in poses],
+        [(p.name, p.q) for p in poses],
         frames_per_pose=frames_per_pose,
+        fps=fps,
         t0_s=t0_s,
         pose_period_s=pose_period_s,
         stamp0_ns=stamp0_ns,
@@ -214,25 +246,27 @@ def scan_captures(
 
 def _captures_at(
     rig: VirtualRig,
-    poses: Sequence[tuple[str, Matrix]],
+    poses: Sequence[tuple[str, Vector]],
     *,
     frames_per_pose: int,
+    fps: float = 30.0,
     t0_s: float,
     pose_period_s: float,
     stamp0_ns: int,
 ) -> list[Capture]:
-    """:func:`capture` of each ``(label, T_base_tool0)`` in turn, ``pose_period_s`` apart."""
+    """:func:`capture` of each ``(label, q)`` in turn, ``pose_period_s`` apart."""
     return [
         capture(
             rig,
-            T_base_tool0,
+            q,
             index=i,
             label=label,
             frames=frames_per_pose,
+            fps=fps,
             t0_s=t0_s + i * pose_period_s,
             stamp0_ns=stamp0_ns + round(i * pose_period_s * 1e9),
         )
-        for i, (label, T_base_tool0) in enumerate(poses)
+        for i, (label, q) in enumerate(poses)
     ]
 
 
@@ -274,12 +308,17 @@ def make_calibration_rig(
     hand_eye_error_mm: float = 2.0,
     hand_eye_error_deg: float = 0.5,
     error_seed: int = 0,
+    robot_error_seed: int | None = 0,
     board_xy_m: tuple[float, float] = (0.0, -0.5),
     board_yaw_deg: float = 10.0,
     depth_resolution: tuple[int, int] = (1024, 768),
     color_resolution: tuple[int, int] = (1280, 720),
 ) -> VirtualRig:
-    """The bed with the ChArUco board lying on it (no patient), as for a hand-eye calibration."""
+    """The bed with the ChArUco board lying on it (no patient), as for a hand-eye calibration.
+
+    ``robot_error_seed`` as in :func:`make_rig`: give the scans' arm, and the calibration
+    absorbs what of its error it can, as on a real rig.
+    """
     from simulator.bodies import RigLayout  # noqa: PLC0415
 
     lay = layout or RigLayout()
@@ -295,10 +334,11 @@ def make_calibration_rig(
         T_tool0_camera_nominal=nominal,
         board=target,
         T_base_quad=board.quad.T_base_quad,
+        robot=arm(robot_error_seed),
     )
 
 
-def calibration_flange_poses(
+def calibration_joints(
     T_base_board_centre: Matrix,
     T_tool0_camera: Matrix,
     *,
@@ -307,8 +347,8 @@ def calibration_flange_poses(
     tilt_deg: float = 25.0,
     roll_deg: float = 35.0,
     seed: int = 0,
-) -> list[Matrix]:
-    """Flange poses that look at the board centre from ``count`` varied directions.
+) -> list[Vector]:
+    """Joints that put the camera looking at the board centre from ``count`` directions.
 
     Viewpoints lie on a cap around the board's normal (tilts up to ``tilt_deg`` in every
     azimuth), at distances in ``distance_m``, with rolls about the optical axis up to
@@ -337,7 +377,7 @@ def calibration_flange_poses(
             q = ik_nearest(T_base_tool0, q_ref, margins=SingularityMargins())
         except KinematicsError:
             continue
-        out.append(fk(q))
+        out.append(q)
         q_ref = q
     return out
 
@@ -350,15 +390,13 @@ def calibration_captures(
     seed: int = 0,
     stamp0_ns: int = 1_750_000_000_000_000_000,
 ) -> list[Capture]:
-    """Captures of the board from :func:`calibration_flange_poses` (planned with the nominal)."""
+    """Captures of the board from :func:`calibration_joints` (planned with the nominal)."""
     if rig.board is None or rig.T_base_quad is None:
         raise AuscultError("a calibration capture needs the board on the bed")
-    flanges = calibration_flange_poses(
-        rig.T_base_quad, rig.T_tool0_camera_nominal, count=count, seed=seed
-    )
+    joints = calibration_joints(rig.T_base_quad, rig.T_tool0_camera_nominal, count=count, seed=seed)
     return _captures_at(
         rig,
-        [(f"calib-{i:02d}", T) for i, T in enumerate(flanges)],
+        [(f"calib-{i:02d}", q) for i, q in enumerate(joints)],
         frames_per_pose=frames_per_pose,
         t0_s=0.0,
         pose_period_s=3.0,
@@ -375,7 +413,7 @@ __all__ = [
     "Capture",
     "VirtualRig",
     "calibration_captures",
-    "calibration_flange_poses",
+    "calibration_joints",
     "capture",
     "fuse",
     "ground_truth",

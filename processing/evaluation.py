@@ -2,8 +2,10 @@
 
 Three measures, each answering a question a user of the registration has:
 
-* **Per-view camera pose error** — how far each registered camera pose is from the true one,
-  ``T_base_tool0 @ T_tool0_camera_true`` (translation in mm at the camera, rotation in deg).
+* **Per-view camera pose error** — how far each registered camera pose is from the true one
+  (translation in mm at the camera, rotation in deg): the truth's own pose of that view where
+  it has one (the virtual rig's arm has a kinematic error, so the flange its controller reports
+  is not where the flange is), else ``T_base_tool0 @ T_tool0_camera_true``.
 * **3D error at surface targets** (the paper's Fig. 7a experiment, with the paper's four valve
   sites as targets): where a point of the skin *appears* in the reconstruction versus where it
   truly is. A target seen by view ``i`` lies at ``c_i = inv(T_true_i) p_i`` in that camera; the
@@ -75,6 +77,8 @@ class Truth:
         The true body surface at rest, (N, 3) and (M, 3).
     displacement : callable or None
         The breathing field; ``None`` for a still body.
+    camera_poses : dict
+        View index -> the camera's true pose in ``base`` (4, 4), where known.
 
     """
 
@@ -84,6 +88,17 @@ class Truth:
     surface_vertices: FloatArray | None = None
     surface_triangles: npt.NDArray[np.int32] | None = None
     displacement: Displacement | None = None
+    camera_poses: dict[int, Matrix] = field(default_factory=dict)
+
+    def camera_pose(self, view: ScanView) -> Matrix | None:
+        """Where ``view``'s camera truly was (``None``: no true hand-eye, no pose of its own)."""
+        known = self.camera_poses.get(view.index)
+        if known is not None:
+            return known
+        if self.T_tool0_camera is None:
+            return None
+        out: Matrix = view.T_base_tool0 @ self.T_tool0_camera
+        return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -249,7 +264,8 @@ def target_errors(
         est, true = [], []
         for view, T_est in zip(views, poses, strict=True):
             p_i = _moved(truth, p[None], view.sim_time_s)[0]
-            T_true = view.T_base_tool0 @ truth.T_tool0_camera
+            T_true = truth.camera_pose(view)
+            assert T_true is not None  # a true hand-eye is there (checked above)
             c = transform_points(invert(T_true), p_i[None])[0]
             if _seen(view, c):
                 est.append(transform_points(T_est, c[None])[0])
@@ -413,7 +429,8 @@ def evaluate_registration(
     else:
         kin = list(kinematic_poses) if kinematic_poses is not None else [None] * len(views)
         for view, T, K in zip(views, poses, kin, strict=True):
-            T_true = view.T_base_tool0 @ truth.T_tool0_camera
+            T_true = truth.camera_pose(view)
+            assert T_true is not None  # a true hand-eye is there (checked above)
             t, r = _pose_error(T, T_true)
             kt, kr = (math.nan, math.nan) if K is None else _pose_error(K, T_true)
             errors.append(

@@ -243,6 +243,17 @@ class PlacedBody:
     breathing_params: BreathingParams | None
     breathing_anchors: BreathingAnchors
 
+    @property
+    def T_base_chest_planned(self) -> Matrix:
+        """The chest point a scan is planned around: what the operator knows, not the truth.
+
+        The recorder does not know the random placement: it uses the layout's nominal chest
+        point (base x, y) with the body axes along base, at the chest's height above the bed
+        (what an operator sets), so the placement shows in the views as in the paper.
+        """
+        x, y = self.layout.chest_xy_m
+        return make_transform(np.eye(3), [x, y, float(self.T_base_chest[2, 3])])
+
     def landmarks_at(self, t_s: float) -> Landmarks:
         """True landmarks in ``base`` at time ``t_s`` (moved by breathing)."""
         p = self.landmarks.as_array()

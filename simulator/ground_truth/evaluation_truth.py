@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from formats.sitemap import BodyFrame
 from processing.evaluation import Truth
 from processing.session_evaluation import LandingTruth, SessionTruth
@@ -18,7 +20,26 @@ from simulator.ground_truth.model import GroundTruthError
 if TYPE_CHECKING:
     from pathlib import Path
 
+    from formats.geometry import Matrix
     from simulator.ground_truth.model import GroundTruth
+
+
+def true_camera_poses(gt: GroundTruth) -> dict[int, Matrix]:
+    """Pose index -> where the camera truly was (the ``session`` facts' per-pose truth).
+
+    The arm's kinematic error puts the flange off the pose its controller reports, so the true
+    camera is not ``T_base_tool0 @ T_tool0_camera``; the generator recorded where it was.
+    """
+    poses = (gt.session or {}).get("poses", [])
+    out: dict[int, Matrix] = {}
+    for pose in poses if isinstance(poses, list) else []:
+        try:
+            out[int(pose["index"])] = np.asarray(pose["T_base_camera"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError) as err:
+            raise GroundTruthError(
+                f"the ground truth's session poses are malformed ({err}); regenerate the session"
+            ) from err
+    return out
 
 
 def registration_truth(gt: GroundTruth, directory: Path) -> Truth:
@@ -32,6 +53,7 @@ def registration_truth(gt: GroundTruth, directory: Path) -> Truth:
     field = gt.breathing_field() if gt.breathing is not None else None
     return Truth(
         T_tool0_camera=gt.T_tool0_camera,
+        camera_poses=true_camera_poses(gt),
         targets={s.name: s.position for s in gt.sites},
         target_normals={s.name: s.normal for s in gt.sites},
         surface_vertices=vertices,

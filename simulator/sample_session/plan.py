@@ -1,7 +1,7 @@
 """What the simulated recorder does when: the poses, the moves between them, the captures.
 
 The recorder plans with what it knows: the **nominal** hand-eye transform and the layout's
-nominal chest point (``Scenario.T_base_chest_planned``), never the true camera or the random
+nominal chest point (``PlacedBody.T_base_chest_planned``), never the true camera or the random
 placement. It starts at the home pose, and for each pose commands a ``movej`` to the pose's IK
 solution (a synchronised trapezoid at the rig config's joint speed and acceleration, as the UR
 controller executes it: ``simulator.ur.motion.JointMove``), waits ``settle_s`` with the robot at
@@ -68,7 +68,7 @@ class PlannedPose:
 
 def plan_poses(scenario: Scenario, spec: SessionSpec) -> tuple[PlannedPose, list[PlannedPose]]:
     """The home pose and the routine's poses, in visiting order."""
-    T_chest = scenario.T_base_chest_planned
+    T_chest = scenario.patient.placed.T_base_chest_planned
     T_cam = scenario.mounting.nominal.T_tool0_camera
     home = home_pose(T_chest, T_cam)
     home_planned = PlannedPose(

@@ -17,9 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from formats.geometry import make_transform
 from simulator.calibration_routine import BoardOnBed, board_on_bed, check_board_clear
 from simulator.errors import SimulationError
 from simulator.sample_session.spec import Routine
@@ -29,7 +26,6 @@ from simulator.world.patient import Patient, build_patient
 
 if TYPE_CHECKING:
     from formats.camera import CameraModel
-    from formats.geometry import Matrix
     from simulator.config import SimConfig
     from simulator.l515.simulator import L515Simulator
 
@@ -58,18 +54,6 @@ class Scenario:
     mounting: Mounting
     camera: CameraModel
     board: BoardOnBed | None = None
-
-    @property
-    def T_base_chest_planned(self) -> Matrix:
-        """The chest point the recorder plans its scan around.
-
-        The recorder does not know the random placement: it uses the layout's nominal chest
-        point (base x, y) with the body axes along base, at the chest's height above the bed
-        (what an operator sets), so the placement shows in the views as in the paper.
-        """
-        placed = self.patient.placed
-        x, y = placed.layout.chest_xy_m
-        return make_transform(np.eye(3), [x, y, float(placed.T_base_chest[2, 3])])
 
     def camera_simulator(self) -> L515Simulator:
         """The configured virtual L515 looking at the scene (and the board, if any)."""

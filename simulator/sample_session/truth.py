@@ -82,7 +82,7 @@ def ground_truth_facts(
             "configured_deg": world.config.calibration.camera_error_deg,
             "seed": world.config.calibration.error_seed,
         },
-        "T_base_chest_planned": _mat(world.T_base_chest_planned),
+        "T_base_chest_planned": _mat(world.patient.placed.T_base_chest_planned),
         "camera": {
             "serial": world.config.camera.serial,
             "seed": world.config.camera.seed,

@@ -73,14 +73,28 @@ class Calibration(NamedTuple):
     captures: list[vs.Capture]
 
 
-@pytest.fixture(scope="session")
-def calibration_capture() -> Calibration:
-    """The board on the bed seen from 10 poses, 2 frames each (colour 960x540)."""
+def _calibration(robot_error_seed: int | None) -> Calibration:
     rig = vs.make_calibration_rig(
         camera_seed=2,
         noise_seed=2,
         error_seed=2,
+        robot_error_seed=robot_error_seed,
         depth_resolution=(320, 240),
         color_resolution=COLOR,
     )
     return Calibration(rig, vs.calibration_captures(rig, count=10, frames_per_pose=2, seed=2))
+
+
+@pytest.fixture(scope="session")
+def calibration_capture() -> Calibration:
+    """The board on the bed seen from 10 poses, 2 frames each (colour 960x540), perfect arm.
+
+    The routine's own accuracy: with a perfect arm only the camera's noise limits it.
+    """
+    return _calibration(None)
+
+
+@pytest.fixture(scope="session")
+def calibration_capture_real_arm() -> Calibration:
+    """The same routine with the arm's kinematic error, as on a real rig."""
+    return _calibration(2)

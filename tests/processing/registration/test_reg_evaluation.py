@@ -17,6 +17,7 @@ def truth(still_scan) -> Truth:
     gt = vs.ground_truth(rig)
     return Truth(
         T_tool0_camera=rig.T_tool0_camera_true,
+        camera_poses={c.index: c.T_base_camera_true for c in still_scan.captures},
         targets={s.name: s.position for s in gt.sites},
         target_normals={s.name: s.normal for s in gt.sites},
         surface_vertices=rig.placed.body_mesh.vertices,
@@ -24,8 +25,12 @@ def truth(still_scan) -> Truth:
     )
 
 
+def _true_poses(views, truth: Truth) -> list[np.ndarray]:
+    return [truth.camera_pose(v) for v in views]
+
+
 def test_the_true_poses_score_zero_pose_error_and_sub_mm_targets(still_scan, truth) -> None:
-    poses = [v.T_base_tool0 @ truth.T_tool0_camera for v in still_scan.views]
+    poses = _true_poses(still_scan.views, truth)
     surface = merge_surface(still_scan.views, poses)
     ev = evaluate_registration(still_scan.views, poses, truth, surface_points=surface.points)
     assert ev.mean_pose_error[0] == pytest.approx(0.0, abs=1e-9)
@@ -38,9 +43,19 @@ def test_the_true_poses_score_zero_pose_error_and_sub_mm_targets(still_scan, tru
     assert ev.breathing == "none"
 
 
+def test_the_kinematic_chain_carries_the_arms_error(still_scan, truth) -> None:
+    # The reported flange with the true hand-eye is not the truth: the arm's kinematic error
+    # (a factory-calibrated UR5e: ~0.1-0.6 mm at the flange) remains, and the evaluation sees it.
+    chain = [v.T_base_tool0 @ truth.T_tool0_camera for v in still_scan.views]
+    ev = evaluate_registration(still_scan.views, chain, truth)
+    assert 0.05 < ev.mean_pose_error[0] < 1.5
+    perfect = Truth(T_tool0_camera=truth.T_tool0_camera, targets={}, target_normals={})
+    assert evaluate_registration(still_scan.views, chain, perfect).mean_pose_error[0] < 1e-9
+
+
 def test_a_sideways_shift_shows_as_tangential_target_error(still_scan, truth) -> None:
     shift = make_transform(np.eye(3), [0.003, 0.0, 0.0])  # every camera 3 mm along base x
-    poses = [shift @ v.T_base_tool0 @ truth.T_tool0_camera for v in still_scan.views]
+    poses = [shift @ T for T in _true_poses(still_scan.views, truth)]
     surface = merge_surface(still_scan.views, poses)
     ev = evaluate_registration(still_scan.views, poses, truth, surface_points=surface.points)
     assert ev.mean_pose_error[0] == pytest.approx(3.0, abs=1e-6)

@@ -74,6 +74,31 @@ def test_calibration_recovers_the_true_mounting(calibration_capture, board_views
     assert r.bootstrap_translation_mm < 0.5
 
 
+def test_with_the_arms_error_the_calibrated_chain_stays_within_it(
+    calibration_capture_real_arm,
+) -> None:
+    # A factory-calibrated UR5e is 0.1-0.6 mm off at the flange (simulator.ur.kinematic_error).
+    # The calibration cannot separate that from the mounting: it fits the mounting that best
+    # explains the views (measured 0.11 mm / 0.24 deg off the true one), and what matters to a
+    # scan is where the chain then puts the camera: within the arm's own error of the truth.
+    cal = calibration_capture_real_arm
+    rig = cal.rig
+    assert not rig.robot.exact
+    r = calibrate_hand_eye(_views(cal), rig.board, rig.session_camera, bootstrap=0)
+    D = invert(rig.T_tool0_camera_true) @ r.T_tool0_camera
+    assert np.linalg.norm(D[:3, 3]) < 0.0005
+    assert np.degrees(rotation_angle(D[:3, :3])) < 0.4
+    for c in cal.captures:
+        E = invert(c.T_base_camera_true) @ c.T_base_tool0 @ r.T_tool0_camera
+        assert np.linalg.norm(E[:3, 3]) < 0.001
+        assert np.degrees(rotation_angle(E[:3, :3])) < 0.4
+    # And the CAD mounting is far worse (2 mm / 0.5 deg), so the calibration still pays.
+    N = invert(cal.captures[0].T_base_camera_true) @ (
+        cal.captures[0].T_base_tool0 @ rig.T_tool0_camera_nominal
+    )
+    assert np.linalg.norm(N[:3, 3]) > 0.0015
+
+
 def test_too_few_views_are_refused_with_advice(calibration_capture, board_views) -> None:
     rig = calibration_capture.rig
     with pytest.raises(ProcessingError, match="usable in only 4 views"):
