@@ -6,13 +6,21 @@ heights, 250, 300 or 350 mm above the top of the chest.
 
 What the paper leaves open, decided here:
 
-* **Aim.** By default (:attr:`Aim.CENTRE`) the camera's optical axis points at the chest-top
-  point from every position, so the outer views tilt inwards (about 34 deg at 200 mm / 300 mm)
-  and all five views overlap on the sternum, which multi-way registration needs. A 70 deg wide
-  L515 looking straight down from x = 200 mm would spend half its image beside the body.
-  :attr:`Aim.DOWN` (optical axis along the body's posterior direction) is available.
-* **Roll.** The image's up direction (-y of the optical frame) points towards the patient's head,
-  so the image x axis runs towards the patient's left in every view.
+* **Aim.** By default (:attr:`Aim.HALFWAY`) the camera's optical axis points at the point
+  halfway between the chest top and the point below the camera, so the outer views tilt inwards
+  (about 18 deg at 200 mm / 300 mm): neighbouring views overlap on most of their image, which
+  multi-way registration needs, and together they see the chest from flank to flank, where the
+  landmarks lie (nipples about 110 mm either side of the midline). :attr:`Aim.CENTRE` (every
+  view at the chest top, 34 deg at 200 mm, as up to 2026-12) saw no further than about 120 mm
+  from the midline with the image's short side across the body; :attr:`Aim.DOWN` (optical axis
+  along the body's posterior direction) is available.
+* **Roll.** The image's long side runs along the body: its x axis (+x of the optical frame)
+  points towards the patient's head, so its +y (down in the image) points to the patient's
+  left. The views step *across* the body, so their motion covers the body's breadth; only the
+  field of view can cover its length, and the L515's colour camera sees 70 deg on its long side
+  but 43 deg on its short one. With the short side along the body (as up to 2026-12) a man's
+  nipples and navel, 200-290 mm apart, did not fit a 300 mm view once the body lay 30 mm off
+  its marks, and the landmarks of 3 in 12 generated bodies were in no view at all.
 * **Order and branch.** The poses run from -x to +x; each joint solution is the IK branch nearest
   the previous pose's (the first nearest ``q_ref``), so consecutive moves are short and stay on
   one arm configuration, and every solution keeps clear of singularities.
@@ -71,6 +79,9 @@ pointing down. Used as the branch reference for the home and scan poses (elbow u
 class Aim(StrEnum):
     """Where the optical axis points from each scan position."""
 
+    HALFWAY = "halfway"
+    """At the point halfway from the chest top to below the camera (outer views tilt inwards
+    by half as much as at the centre)."""
     CENTRE = "centre"
     """At the chest-top point (outer views tilt inwards)."""
     DOWN = "down"
@@ -110,7 +121,7 @@ def pose_name(offset_x_m: float, height_m: float) -> str:
 
 
 def camera_pose(
-    T_base_chest: npt.ArrayLike, *, offset_x_m: float, height_m: float, aim: Aim = Aim.CENTRE
+    T_base_chest: npt.ArrayLike, *, offset_x_m: float, height_m: float, aim: Aim = Aim.HALFWAY
 ) -> Matrix:
     """``T_base_camera`` of the depth optical frame for one scan position.
 
@@ -132,14 +143,15 @@ def camera_pose(
     body_x, body_y, body_z = R[:, 0], R[:, 1], R[:, 2]
     target = T[:3, 3]
     position = target + offset_x_m * body_x + height_m * body_z
-    if aim is Aim.CENTRE:
-        z = target - position
-        z /= float(np.linalg.norm(z))
-    else:
+    if aim is Aim.DOWN:
         z = -body_z
-    up = body_y - float(body_y @ z) * z  # head direction, made perpendicular to the view
-    y = -up / float(np.linalg.norm(up))
-    x = np.cross(y, z)
+    else:
+        aimed = target + (0.5 * offset_x_m * body_x if aim is Aim.HALFWAY else 0.0)
+        z = aimed - position
+        z /= float(np.linalg.norm(z))
+    head = body_y - float(body_y @ z) * z  # head direction, made perpendicular to the view
+    x = head / float(np.linalg.norm(head))  # the image's long side along the body (see Roll)
+    y = np.cross(z, x)
     return make_transform(np.column_stack([x, y, z]), position)
 
 
@@ -180,7 +192,7 @@ def scan_poses(
     *,
     height_m: float = DEFAULT_HEIGHT_M,
     offsets_x_m: tuple[float, ...] = PAPER_OFFSETS_X_M,
-    aim: Aim = Aim.CENTRE,
+    aim: Aim = Aim.HALFWAY,
     q_ref: npt.ArrayLike = HOME_Q_REFERENCE,
     dh: DhParameters = UR5E_DH,
     limits: JointLimits = UR5E_LIMITS,

@@ -4,9 +4,8 @@
    :data:`Detector.TEMPLATE`), lift each to 3-D with the view's depth and registered pose, and keep
    those of a landmark's size in millimetres (:mod:`~processing.landmarks.candidates`).
 2. Group the same spot across views (:func:`~processing.landmarks.fusion.cluster_detections`).
-   No single colour view has to show all three landmarks: with the default scan poses the colour
-   camera's 43 degree side runs along the body, and from 250 mm it cannot hold both nipples and
-   the navel of an average man.
+   No single colour view has to show all three landmarks: a body off its marks or a long torso
+   can put one outside a view even with the colour camera's long side along the body.
 3. Choose the triple that fits the nipples-and-navel arrangement best
    (:mod:`~processing.landmarks.selection`) and label it.
 4. Fuse each chosen spot's detections into one landmark with a covariance, rejecting outliers
@@ -67,16 +66,32 @@ class LandmarkParams:
     fusion: FusionParams = field(default_factory=FusionParams)
     prior: GeometryPrior = field(default_factory=GeometryPrior)
     use_head_hint: bool = True
-    """Take the views' image-up direction as a hint of where the head is (true for this rig's
-    scan poses, ``rig.scan_poses``); switch off for recordings made otherwise."""
+    """Take the scan's motion as a hint of where the head is: this rig's scans step across the
+    body from the patient's right to their left (``rig.scan_poses``), so the head lies along
+    ``outward x (last camera - first camera)``. Switch off for recordings made otherwise."""
 
 
-def view_axes(views: Sequence[LandmarkView]) -> tuple[FloatArray, FloatArray]:
-    """``(outward, image_up)``: mean of the views' ``-z`` and ``-y`` colour axes, in ``base``."""
+MIN_SWEEP_M = 0.05
+"""Cameras closer together than this show no direction across the body: no head hint."""
+
+
+def view_axes(views: Sequence[LandmarkView]) -> tuple[FloatArray, FloatArray | None]:
+    """``(outward, head)`` in ``base``: the views' mean ``-z`` colour axis, and the head hint.
+
+    The head follows from the scan's sweep, not from how the images are rolled (which changed
+    in 2026-12; sessions of either roll sweep from the patient's right to left): it is
+    ``outward x (last camera centre - first)``, the body frame's ``y = z x x``. ``None`` when
+    the cameras did not sweep (:data:`MIN_SWEEP_M`).
+    """
     R = [v.T_base_color[:3, :3] for v in views]
     outward = -np.mean([r[:, 2] for r in R], axis=0)
-    up = -np.mean([r[:, 1] for r in R], axis=0)
-    return outward / float(np.linalg.norm(outward)), up / float(np.linalg.norm(up))
+    outward = outward / float(np.linalg.norm(outward))
+    sweep = views[-1].T_base_color[:3, 3] - views[0].T_base_color[:3, 3]
+    sweep = sweep - float(sweep @ outward) * outward
+    if float(np.linalg.norm(sweep)) < MIN_SWEEP_M:
+        return outward, None
+    head = np.cross(outward, sweep)
+    return outward, head / float(np.linalg.norm(head))
 
 
 def _missing_reasons(
@@ -176,14 +191,13 @@ def detect_landmarks(
             detections += fut.result()
             progress(i + 1, len(views))
     clusters = cluster_detections(detections, p.fusion)
-    outward, image_up = view_axes(views)
-    selection = select_landmarks(
-        clusters, outward=outward, head_hint=image_up if p.use_head_hint else None, prior=p.prior
-    )
+    outward, head = view_axes(views)
+    hint = head if p.use_head_hint else None
+    selection = select_landmarks(clusters, outward=outward, head_hint=hint, prior=p.prior)
     searched = tuple(v.index for v in views)
     best = selection.best
     if best is None:
-        reasons = _missing_reasons(clusters, p.prior, image_up if p.use_head_hint else None)
+        reasons = _missing_reasons(clusters, p.prior, hint)
         logger.warning("%s", reasons[0].message)
         return LandmarkResult(
             estimates={},

@@ -73,9 +73,12 @@ class RegistrationParams:
     """Open3D's default."""
     min_fitness: float = 0.3
     """An ICP edge that matched fewer of its source points is dropped."""
-    warn_disagreement_mm: float = 1.5
+    warn_disagreement_mm: float = 0.75
     """Mean displacement at the body surface between the registered and the kinematic pose of
-    a view above which the hand-eye calibration is reported as suspect."""
+    a view above which the hand-eye calibration is reported as suspect. On the virtual rig
+    (arm error included) a CAD mounting 2 mm / 0.5 deg off moves the outer views 1.0-1.1 mm, a
+    calibrated or true one 0.1 mm at most; the scan poses' small tilts (18 deg at the outer
+    views, ``rig.scan_poses``) leave the error less to show than the former 34 deg did."""
     global_voxel_m: float = 0.008
     """Global mode: voxel of the FPFH clouds. 8 mm keeps ~3000 points per view (FGR's feature
     matching grows faster than linearly with points) with the chest's relief still described."""

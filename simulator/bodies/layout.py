@@ -14,9 +14,9 @@ Default layout (decided here, matched to ``rig.scan_poses``):
   from the base axis, clear of the robot's base (radius 0.075 m), for every placement.
   Halfway to the navel rather than on the nipple line, so that one view centred on it can hold
   the navel and both nipples: the depth sensor's 55 deg across the body's long axis does from
-  250 mm. The colour sensor's 43 deg does not below about 300 mm (the landmarks sit +-0.12 m
-  from the chest point on an average man); with the colour image's long (70 deg) side along
-  the body it does from 250 mm. Which way the image is rolled is the scan poses' choice.
+  250 mm, and so does the colour sensor with its long (70 deg) side along the body, which is
+  how ``rig.scan_poses`` rolls it (its short 43 deg side would need about 300 mm: the
+  landmarks sit +-0.12 m from the chest point on an average man).
 * The **bed top** is 0.15 m below the robot's base plate (the robot stands on a pedestal at the
   head end): a chest 0.20-0.30 m deep puts the chest top at base z = 0.05-0.15 m, well inside
   the checked band.

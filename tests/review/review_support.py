@@ -22,14 +22,17 @@ def default_rig() -> RigConfig:
 def table_pixel(review: ReviewSession, view: ColourView) -> tuple[float, float]:
     """A pixel of ``view`` that sees the table beside the patient (not the patient).
 
-    Table points are cloud points far behind the nipple plane; of those that project into the
-    image, one whose camera ray meets the surface at the point itself (so nothing of the body
-    hides it) is returned.
+    Table points are cloud points far behind the nipple plane and level with the chest (within
+    150 mm of the body frame's origin along the body: beside the patient, not beyond the torso's
+    end, where a site's offsets are refused first); of those that project into the image, one
+    whose camera ray meets the surface at the point itself (so nothing of the body hides it)
+    is returned.
     """
     surface = review.surface
     assert surface is not None
     P = review.inputs.surface_points
-    table = P[(P - surface.frame.origin) @ surface.frame.anterior < -0.12]
+    rel = P - surface.frame.origin
+    table = P[(rel @ surface.frame.anterior < -0.12) & (np.abs(rel @ surface.frame.up) < 0.15)]
     uv = view.project(table)
     w, h = view.size
     inside = (uv[:, 0] > 40) & (uv[:, 0] < w - 40) & (uv[:, 1] > 40) & (uv[:, 1] < h - 40)

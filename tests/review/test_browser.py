@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     from playwright.sync_api import BrowserContext, Page
 
     from replay.keys import SigningKey
+    from review.inputs import ColourView
     from review.session import ReviewSession
 
 pytestmark = needs_chromium
@@ -349,10 +350,30 @@ fetch("{self.target}/update", {{method: "POST", credentials: "include",
         del args
 
 
+def _table_view(review: ReviewSession, name: str) -> tuple[ColourView, float, float]:
+    """A view showing ``name`` and the table beside the patient (the main one if it can), and
+    a table pixel in it: with the image's long side along the body, the middle views may see
+    no table beside the chest."""
+    state = review.state()
+    order = sorted(state["views"], key=lambda v: v["index"] != state["default_view"])
+    for entry in order:
+        if name not in {s["name"] for s in entry["sites"]}:
+            continue
+        view = review.inputs.view(entry["index"])
+        try:
+            u, v = table_pixel(review, view)
+        except AssertionError:
+            continue
+        return view, u, v
+    msg = f"no view shows {name} and the table"
+    raise AssertionError(msg)
+
+
 def _refuse_table_drag(page: Page, review: ReviewSession, name: str) -> None:
     """A drag onto the table beside the patient: refused, shown, and the site stays."""
-    main = review.inputs.view(review.state()["default_view"])
-    u, v = table_pixel(review, main)
+    main, u, v = _table_view(review, name)
+    if main.index != review.state()["default_view"]:
+        page.locator(f'.thumbs figure[data-thumb="{main.index}"]').click()
     w, h = main.size
     before = review.plan.site(name).position.copy()
     x, y = _main_dot(page, name)

@@ -47,18 +47,23 @@ def test_five_positions_across_the_body_at_the_height_above_the_chest_top() -> N
             assert_allclose(pose.T_base_camera[:3, 3], expected, atol=TOL)
 
 
-def test_camera_looks_at_the_chest_top_with_the_head_up_in_the_image() -> None:
+def test_camera_looks_halfway_in_with_its_long_side_along_the_body() -> None:
     T_chest = default_T_base_chest()
     chest_top = T_chest[:3, 3]
     for pose in sp.scan_poses(T_chest, T_TOOL0_CAMERA, height_m=0.3):
         z = pose.T_base_camera[:3, 2]
-        to_target = chest_top - pose.T_base_camera[:3, 3]
+        # Aimed halfway between the chest top and the point below the camera.
+        offset = pose.T_base_camera[0, 3] - chest_top[0]
+        to_target = chest_top + np.array([0.5 * offset, 0.0, 0.0]) - pose.T_base_camera[:3, 3]
         assert_allclose(z, to_target / np.linalg.norm(to_target), atol=TOL)
-        # Image up (-y) has no component towards the feet, and image x points to the left.
-        assert -pose.T_base_camera[:3, 1] @ np.array([0.0, 1.0, 0.0]) > 0.99
-        assert pose.T_base_camera[:3, 0] @ np.array([1.0, 0.0, 0.0]) > 0.8
+        # Image x (the long side) points to the head, and image down (+y) to the patient's left.
+        assert pose.T_base_camera[:3, 0] @ np.array([0.0, 1.0, 0.0]) > 0.99
+        assert pose.T_base_camera[:3, 1] @ np.array([1.0, 0.0, 0.0]) > 0.8
     outer = sp.scan_poses(T_chest, T_TOOL0_CAMERA, height_m=0.3)[0]
     tilt = math.degrees(math.acos(-outer.T_base_camera[2, 2]))
+    assert tilt == pytest.approx(math.degrees(math.atan2(0.1, 0.3)), abs=1e-6)
+    centre = sp.scan_poses(T_chest, T_TOOL0_CAMERA, height_m=0.3, aim=sp.Aim.CENTRE)[0]
+    tilt = math.degrees(math.acos(-centre.T_base_camera[2, 2]))
     assert tilt == pytest.approx(math.degrees(math.atan2(0.2, 0.3)), abs=1e-6)
 
 

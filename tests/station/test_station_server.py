@@ -53,6 +53,15 @@ def test_a_clinician_signs_in_reviews_and_approves_with_their_own_key(live: Live
     assert image.headers["content-type"].startswith("image/")
 
     _, review = live.server.station.catalog.review(sid)
+    # The clinician lowers one site's contact force (always an edit, whatever was flagged) ...
+    first = review.plan.enabled[0]
+    r = client.post(
+        f"/sessions/{sid}/api/sites/{first.name}/update",
+        content=json.dumps({"force_n": 4.5}),
+        headers=json_headers(live, csrf),
+    )
+    assert r.status_code == 200, r.text
+    # ... and acknowledges every flagged one.
     for site in review.plan.enabled:
         if site.review_reasons():
             r = client.post(
