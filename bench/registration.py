@@ -25,6 +25,8 @@ several times faster). Prints tables, writes ``registration-bench.json`` and
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import logging
 import math
@@ -53,7 +55,7 @@ from processing.registration.surface import merge_surface
 from simulator.bodies.shipped_meshes import MAKEHUMAN_MALE
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
     from formats.geometry import Matrix
     from processing.views import ScanView
@@ -177,20 +179,49 @@ def _sim_config(body: str, seed: int) -> Any:
     return configure(SimConfig(), body=body, seed=seed)
 
 
+GENERATOR_PACKAGES = ("simulator", "rig", "recorder", "formats")
+"""Whose code makes a session: a change to any of it makes a cached session stale."""
+
+
+def _generator_digest() -> str:
+    """SHA-256 over the source of :data:`GENERATOR_PACKAGES` (path and bytes of every file)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for package in GENERATOR_PACKAGES:
+        for path in sorted((root / package).rglob("*")):
+            if path.is_file() and path.suffix in {".py", ".json", ".toml", ".ply", ".npz"}:
+                h.update(str(path.relative_to(root)).encode())
+                h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _cached_session(work: Path, name: str, config: Any, spec: Any) -> Path:
+    """``auscult sim session`` of ``config`` and ``spec`` under ``work``, made once.
+
+    The folder is keyed by every input: the whole simulator configuration and session spec
+    (their ``repr``, which lists every field) and the generating code's digest, so a rerun
+    with other options or after a code change records afresh instead of reusing a stale scan.
+    """
+    from simulator.sample_session import generate_session  # noqa: PLC0415
+
+    key = hashlib.sha256(
+        "\n".join((repr(config), repr(spec), _generator_digest())).encode()
+    ).hexdigest()[:16]
+    d = work / f"{name}-{key}"
+    if not SessionFolder(d).session_file.is_file():
+        generate_session(d, config, spec)
+    return d
+
+
 def session_scan(body: str, *, height_mm: int, seed: int, frames: int, work: Path) -> BenchScan:
     """A scan recorded by ``auscult sim session`` and loaded as ``auscult process`` loads it."""
     from processing.session_views import load_scan_session  # noqa: PLC0415
     from simulator.ground_truth import load_ground_truth  # noqa: PLC0415
     from simulator.ground_truth.evaluation_truth import registration_truth  # noqa: PLC0415
-    from simulator.sample_session import SessionSpec, generate_session  # noqa: PLC0415
+    from simulator.sample_session import SessionSpec  # noqa: PLC0415
 
-    d = work / f"scan-h{height_mm}-s{seed}"
-    if not SessionFolder(d).session_file.is_file():
-        generate_session(
-            d,
-            _sim_config(body, seed),
-            SessionSpec(height_m=height_mm / 1000.0, frames_per_pose=frames),
-        )
+    spec = SessionSpec(height_m=height_mm / 1000.0, frames_per_pose=frames)
+    d = _cached_session(work, f"scan-h{height_mm}-s{seed}", _sim_config(body, seed), spec)
     session = load_scan_session(d)
     gt = load_ground_truth(d)
     if gt.T_tool0_camera is None:
@@ -207,12 +238,10 @@ def calibrate_sessions(body: str, count: int, work: Path) -> tuple[Matrix, dict[
     """The hand-eye routine recorded by ``auscult sim session --routine hand-eye``, calibrated."""
     from processing.calibration_views import load_calibration_session  # noqa: PLC0415
     from simulator.ground_truth import load_ground_truth  # noqa: PLC0415
-    from simulator.sample_session import Routine, SessionSpec, generate_session  # noqa: PLC0415
+    from simulator.sample_session import Routine, SessionSpec  # noqa: PLC0415
 
-    d = work / "hand-eye"
-    if not SessionFolder(d).session_file.is_file():
-        spec = SessionSpec(routine=Routine.HAND_EYE, hand_eye_poses=count, frames_per_pose=2)
-        generate_session(d, _sim_config(body, 0), spec)
+    spec = SessionSpec(routine=Routine.HAND_EYE, hand_eye_poses=count, frames_per_pose=2)
+    d = _cached_session(work, "hand-eye", _sim_config(body, 0), spec)
     cal = load_calibration_session(d)
     result = calibrate_hand_eye(cal.views, cal.target, cal.camera)
     gt = load_ground_truth(d)
@@ -306,49 +335,63 @@ def run_scan(
     return rows
 
 
+BASELINE_VOXELS_M = (0.003, 0.004)
+"""The Open3D recipe runs at our voxel (3 mm) and at the 4 mm it could be run at to be faster:
+a ratio at our voxel alone would flatter neither side if the recipe does better coarser."""
+
+
 def speed(
     views: list[ScanView], X: Matrix, truth: Truth, runs: int, params: RegistrationParams
 ) -> dict[str, Any]:
     """Multiway and the Open3D recipe alternately on the same views: medians and accuracies.
 
-    Wall time and this process's CPU time (all threads) are both measured, with the share of
-    the machine's CPU that other processes took meanwhile: on a shared 2-core machine wall
-    times stretch with it, CPU times hardly.
+    The recipe runs at every voxel of :data:`BASELINE_VOXELS_M`. Wall time and this process's
+    CPU time (all threads) are both measured, with the share of the machine's CPU that other
+    processes took meanwhile and the load average before and after: on a shared 2-core
+    machine wall times stretch with it, CPU times hardly.
     """
-    ours, base, ours_cpu, base_cpu = [], [], [], []
-    ours_poses: list[Matrix] = []
-    base_poses: list[Matrix] = []
+    contenders: dict[str, Callable[[], list[Matrix]]] = {
+        "multiway": lambda: register_views(views, X, mode=Mode.MULTIWAY, params=params).poses
+    }
+    for voxel in BASELINE_VOXELS_M:
+        contenders[f"baseline_{voxel * 1000:g}mm"] = functools.partial(
+            baseline_multiway, views, X, voxel_m=voxel
+        )
+    wall_s: dict[str, list[float]] = {k: [] for k in contenders}
+    cpu_s: dict[str, list[float]] = {k: [] for k in contenders}
+    poses: dict[str, list[Matrix]] = {}
+    load_before = os.getloadavg()
     load0, wall0, cpu0 = _machine_busy_s(), time.perf_counter(), time.process_time()
     for _ in range(runs):
-        t, c = time.perf_counter(), time.process_time()
-        ours_poses = register_views(views, X, mode=Mode.MULTIWAY, params=params).poses
-        ours.append(time.perf_counter() - t)
-        ours_cpu.append(time.process_time() - c)
-        t, c = time.perf_counter(), time.process_time()
-        base_poses = baseline_multiway(views, X, voxel_m=params.voxel_m)
-        base.append(time.perf_counter() - t)
-        base_cpu.append(time.process_time() - c)
+        for name, run in contenders.items():
+            t, c = time.perf_counter(), time.process_time()
+            poses[name] = run()
+            wall_s[name].append(time.perf_counter() - t)
+            cpu_s[name].append(time.process_time() - c)
     wall = time.perf_counter() - wall0
     others = max(0.0, _machine_busy_s() - load0 - (time.process_time() - cpu0))
     cores = os.cpu_count() or 1
-    o_mm, o_deg = _pose_error(ours_poses, views, truth)
-    b_mm, b_deg = _pose_error(base_poses, views, truth)
-    return {
+    ours = statistics.median(wall_s["multiway"])
+    ours_cpu = statistics.median(cpu_s["multiway"])
+    out: dict[str, Any] = {
         "views": len(views),
         "resolution": list(views[0].depth_m.shape[::-1]),
         "runs": runs,
-        "multiway_median_s": statistics.median(ours),
-        "baseline_median_s": statistics.median(base),
-        "ratio": statistics.median(base) / statistics.median(ours),
-        "multiway_pose_error": [o_mm, o_deg],
-        "baseline_pose_error": [b_mm, b_deg],
-        "multiway_cpu_median_s": statistics.median(ours_cpu),
-        "baseline_cpu_median_s": statistics.median(base_cpu),
-        "cpu_ratio": statistics.median(base_cpu) / statistics.median(ours_cpu),
+        "voxel_mm": params.voxel_m * 1000.0,
+        "load_average_before": list(load_before),
+        "load_average_after": list(os.getloadavg()),
         "others_share_of_machine": others / (wall * cores) if wall > 0 else math.nan,
-        "multiway_all_s": ours,
-        "baseline_all_s": base,
     }
+    for name in contenders:
+        wall_med, cpu_med = statistics.median(wall_s[name]), statistics.median(cpu_s[name])
+        out[f"{name}_median_s"] = wall_med
+        out[f"{name}_cpu_median_s"] = cpu_med
+        out[f"{name}_pose_error"] = list(_pose_error(poses[name], views, truth))
+        out[f"{name}_all_s"] = wall_s[name]
+        if name != "multiway":
+            out[f"{name}_ratio"] = wall_med / ours
+            out[f"{name}_cpu_ratio"] = cpu_med / ours_cpu
+    return out
 
 
 def _machine_busy_s() -> float:
@@ -461,19 +504,35 @@ def _print(summary: list[dict[str, Any]], cal: dict[str, Any], spd: dict[str, An
 
 
 def _print_speed(spd: dict[str, Any]) -> None:
-    console.print(
-        f"[bold]speed[/] ({spd['views']} views {spd['resolution'][0]}x{spd['resolution'][1]}, "
-        f"{spd['runs']} runs each, alternating): multiway median {spd['multiway_median_s']:.3f} s"
-        f" (pose error {spd['multiway_pose_error'][0]:.2f} mm / "
-        f"{spd['multiway_pose_error'][1]:.3f} deg), Open3D multiway recipe "
-        f"{spd['baseline_median_s']:.3f} s ({spd['baseline_pose_error'][0]:.2f} mm / "
-        f"{spd['baseline_pose_error'][1]:.3f} deg): {spd['ratio']:.1f}x faster "
-        "(target >= 3x, well under 1.5 s); CPU time "
-        f"{spd['multiway_cpu_median_s']:.3f} s vs {spd['baseline_cpu_median_s']:.3f} s "
-        f"({spd['cpu_ratio']:.1f}x); other processes used "
-        f"{spd['others_share_of_machine']:.0%} of the machine meanwhile",
-        highlight=False,
+    table = Table(
+        title=(
+            f"speed: {spd['views']} views {spd['resolution'][0]}x{spd['resolution'][1]}, "
+            f"{spd['runs']} runs each, alternating; load {spd['load_average_before'][0]:.1f} "
+            f"before, {spd['load_average_after'][0]:.1f} after; other processes used "
+            f"{spd['others_share_of_machine']:.0%} of the machine"
+        )
     )
+    for column in ("method", "median s", "CPU s", "pose error", "ours faster by", "CPU ratio"):
+        table.add_column(column, justify="left" if column == "method" else "right")
+    for key, label in (
+        ("multiway", f"multiway (ours, {spd['voxel_mm']:g} mm)"),
+        *(
+            (k[: -len("_median_s")], f"Open3D recipe, {k.split('_')[1]}")
+            for k in spd
+            if k.startswith("baseline_") and k.endswith("_median_s") and "cpu" not in k
+        ),
+    ):
+        err = spd[f"{key}_pose_error"]
+        table.add_row(
+            label,
+            f"{spd[f'{key}_median_s']:.3f}",
+            f"{spd[f'{key}_cpu_median_s']:.3f}",
+            f"{err[0]:.2f} mm / {err[1]:.3f} deg",
+            "-" if key == "multiway" else f"{spd[f'{key}_ratio']:.1f}x",
+            "-" if key == "multiway" else f"{spd[f'{key}_cpu_ratio']:.1f}x",
+        )
+    console.print(table)
+    console.print("target: >= 3x faster than the recipe, well under 1.5 s", highlight=False)
 
 
 def plot(summary: list[dict[str, Any]], path: Path) -> None:
