@@ -72,8 +72,11 @@ if TYPE_CHECKING:
 
 VALVES = ("aortic", "pulmonary", "tricuspid", "mitral")
 PAPER_MEAN_MM = (9.3, 17.4)
-TARGET_MM = {"generated": 5.0, "makehuman": 8.0}
-"""Issue 7's targets for the mean 3-D error of every valve."""
+TARGET_MM = 3.0
+"""The target for the mean 3-D error of every valve to the map's sites, on every body set (the
+world that disagrees: bare skin, six skin types, distractors, an arm with its error)."""
+ACOUSTIC_COVERAGE_TARGET = 0.95
+"""The 95 % radius must hold where the sound is truly heard in this share of sites."""
 MARKER_STYLES = ("dot", "cross", "ring", "none")
 
 
@@ -98,6 +101,8 @@ class SiteRow:
     landing_s: float
     acoustic_mm: float = math.nan
     """3-D distance to where the sound is truly heard (the ground truth's acoustic site)."""
+    acoustic_covered: bool = False
+    """Whether the site's 95 % radius holds that acoustic site."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -145,7 +150,13 @@ def rates(rows: list[SiteRow], failures: list[Failure], *, placements: int) -> l
     for bodies, det in sorted({(r.bodies, r.detector) for r in rows} | _failed_keys(failures)):
         placed = {r.seed for r in rows if (r.bodies, r.detector) == (bodies, det)}
         sel = [r for r in rows if (r.bodies, r.detector) == (bodies, det)]
-        wrong = {r.seed for r in sel if r.error_mm > WRONG_SITE_MM and not r.site_needs_review}
+        # Flagged for review is either the site or the whole session: approval is refused until
+        # each session-level reason (an ambiguous or scattered landmark) is ticked as seen.
+        wrong = {
+            r.seed
+            for r in sel
+            if r.error_mm > WRONG_SITE_MM and not (r.site_needs_review or r.session_needs_review)
+        }
         flagged = {r.seed for r in sel if r.session_needs_review}
         out.append(
             {
@@ -254,7 +265,7 @@ def run_scan(
         )
         review = {s.name: s.needs_review for s in doc.sites}
         acoustic = {
-            s.name: s.error_mm
+            s.name: s
             for s in evaluate_landing(
                 doc,
                 true_sites={a.name: (a.position, a.normal) for a in gt.acoustic_sites},
@@ -279,7 +290,8 @@ def run_scan(
                 session_needs_review=doc.needs_review,
                 site_needs_review=review[s.name],
                 landing_s=seconds,
-                acoustic_mm=acoustic.get(s.name, math.nan),
+                acoustic_mm=acoustic[s.name].error_mm if s.name in acoustic else math.nan,
+                acoustic_covered=s.name in acoustic and acoustic[s.name].covered,
             )
             for s in ev.sites
         ]
@@ -305,6 +317,8 @@ def summarise(rows: list[SiteRow]) -> list[dict[str, Any]]:
                 "tangential_mm": float(np.mean([r.tangential_mm for r in group])),
                 "radius_mm": float(np.mean([r.uncertainty_95_mm for r in group])),
                 "coverage": float(np.mean([r.covered for r in group])),
+                "acoustic_mean_mm": float(np.nanmean([r.acoustic_mm for r in group])),
+                "acoustic_coverage": float(np.mean([r.acoustic_covered for r in group])),
             }
         )
     return out
@@ -371,7 +385,7 @@ def _print(summary: list[dict[str, Any]], rows: list[SiteRow], failures: list[Fa
             valves = [s for s in part if s["site"] in VALVES]
             worst = max(sel, key=lambda r: r.error_mm)
             worst_valve = max((s["mean_mm"] for s in valves), default=math.nan)
-            target = TARGET_MM.get(bodies, math.nan)
+            target = TARGET_MM
             verdict = "meets" if worst_valve <= target else "MISSES"
             console.print(
                 f"  worst valve mean {worst_valve:.2f} mm ({verdict} the {target:g} mm target; "
@@ -382,6 +396,16 @@ def _print(summary: list[dict[str, Any]], rows: list[SiteRow], failures: list[Fa
                 f"95th percentile of error/radius "
                 f"{np.quantile([r.error_mm / r.uncertainty_95_mm for r in sel], 0.95):.2f}); "
                 f"median landing {statistics.median(r.landing_s for r in sel):.2f} s",
+                highlight=False,
+            )
+            acoustic = [s["acoustic_mean_mm"] for s in valves]
+            held = float(np.mean([r.acoustic_covered for r in sel]))
+            console.print(
+                f"  clinical error, to where each valve is truly heard: valve means "
+                f"{min(acoustic):.1f}-{max(acoustic):.1f} mm (paper {PAPER_MEAN_MM[0]}-"
+                f"{PAPER_MEAN_MM[1]} mm to its map); the 95 % radius holds it in "
+                f"{100 * held:.1f} % of sites (target >= {100 * ACOUSTIC_COVERAGE_TARGET:.0f} %: "
+                f"{'met' if held >= ACOUSTIC_COVERAGE_TARGET else 'MISSED'})",
                 highlight=False,
             )
     for f in failures:
@@ -408,7 +432,7 @@ def plot(rows: list[SiteRow], path: Path) -> None:
             ax.bar(i, float(np.mean(e)), color="#9ecae1", yerr=float(np.std(e)), capsize=4)
             jitter = np.linspace(-0.25, 0.25, len(e))
             ax.plot(i + jitter, e, "o", color="#08519c", markersize=3)
-        ax.axhline(TARGET_MM.get(bodies, 5.0), color="red", linestyle="--", linewidth=1)
+        ax.axhline(TARGET_MM, color="red", linestyle="--", linewidth=1)
         ax.axhspan(*PAPER_MEAN_MM, color="grey", alpha=0.15)
         ax.set_xticks(range(len(VALVES)), VALVES)
         ax.set_title(f"{bodies}, {det}")

@@ -11,23 +11,25 @@ from bench.landing import WRONG_SITE_MM, Failure, SiteRow, _body, rates
 pytestmark = pytest.mark.offline  # no device server, no real-time loop: runs beside others
 
 
-def _row(seed: int, error_mm: float, *, flagged: bool = False) -> SiteRow:
+def _row(seed: int, error_mm: float, *, site: bool = False, session: bool = False) -> SiteRow:
     return SiteRow(
         bodies="generated", seed=seed, body="b", detector="blob", site="mitral",
         error_mm=error_mm, tangential_mm=0.0, normal_mm=0.0, up_mm=0.0, across_mm=0.0,
-        uncertainty_95_mm=6.0, covered=error_mm < 6.0, session_needs_review=flagged,
-        site_needs_review=flagged, landing_s=0.1, acoustic_mm=math.nan,
+        uncertainty_95_mm=6.0, covered=error_mm < 6.0, session_needs_review=session or site,
+        site_needs_review=site, landing_s=0.1, acoustic_mm=math.nan,
     )  # fmt: skip
 
 
 def test_a_placement_that_placed_nothing_counts_against_detection() -> None:
-    rows = [_row(0, 2.0), _row(1, WRONG_SITE_MM + 5.0), _row(2, WRONG_SITE_MM + 5.0, flagged=True)]
+    wrong = WRONG_SITE_MM + 5.0
+    rows = [_row(0, 2.0), _row(1, wrong), _row(2, wrong, site=True), _row(4, wrong, session=True)]
     failed = [Failure(bodies="generated", seed=3, body="b", detector="blob", reason="no navel")]
-    (r,) = rates(rows, failed, placements=4)
-    assert r["detection_rate"] == pytest.approx(3 / 4)
-    # Seed 1 is wrong and unflagged; seed 2 is wrong but flagged for review: not counted.
-    assert r["wrong_placement_rate"] == pytest.approx(1 / 4)
-    assert r["needs_review_rate"] == pytest.approx(1 / 4)
+    (r,) = rates(rows, failed, placements=5)
+    assert r["detection_rate"] == pytest.approx(4 / 5)
+    # Seed 1 is wrong and unflagged; seed 2's site and seed 4's session are flagged for review
+    # (approval waits for a tick on each session-level reason): not counted.
+    assert r["wrong_placement_rate"] == pytest.approx(1 / 5)
+    assert r["needs_review_rate"] == pytest.approx(2 / 5)
     # A detector that placed nothing anywhere still has its row (0 %), not no row.
     only_failed = rates([], failed, placements=4)
     assert only_failed == [
