@@ -7,6 +7,7 @@ recorder's acceptance tests will use such files.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -157,7 +158,20 @@ def test_moves_follow_trapezoids_within_the_rig_limits(session: GeneratedSession
     qd = np.diff(q, axis=0) / np.diff(t)[:, None]
     lead = np.abs(qd).max(axis=1)
     assert lead.max() <= rig_speed * (1 + 1e-6)
-    assert lead.max() > 0.9 * rig_speed  # the long moves reach cruise speed
+    # Each move peaks where a trapezoid must: at cruise speed, or for a move too short to reach
+    # it, at sqrt(acceleration x distance) (a triangle) - never short of that.
+    a_max = SPEC.joint_acceleration_rad_s2
+    assert a_max is not None
+    moving = np.flatnonzero(lead > 1e-6)
+    starts = np.r_[moving[0], moving[1:][np.diff(moving) > 1]]
+    ends = np.r_[moving[:-1][np.diff(moving) > 1], moving[-1]]
+    assert len(starts) >= 6  # home, five poses, home
+    for i, j in zip(starts, ends, strict=True):
+        distance = float(np.abs(q[j + 1] - q[i]).max())
+        if distance < 1e-3:
+            continue
+        peak = min(rig_speed, math.sqrt(a_max * distance))
+        assert lead[i : j + 1].max() > 0.95 * peak
     accel = np.abs(np.diff(qd, axis=0)).max(axis=1) / np.diff(t)[1:]
     # The leading joint's acceleration; a switch between phases can fall inside one 2 ms step.
     assert np.percentile(accel, 99) <= SPEC.joint_acceleration_rad_s2 * (1 + 1e-6)
