@@ -192,6 +192,12 @@ class FtMonitor:
         return trip
 
 
+FRESH_NS = 50_000_000
+"""The shift check compares only readings younger than this (both sensors stream at 500 Hz or
+more): a frozen one would move apart from the other by the contact's own changes, and a
+dropout is the ``stale`` monitor's to name."""
+
+
 class CrossCheckMonitor:
     """``ft_crosscheck``: the F/T and the springs must tell the same contact force.
 
@@ -295,6 +301,9 @@ class CrossCheckMonitor:
             if (now - self._settle_start_ns) / 1e9 >= self.settle_s:
                 ft0, spring0 = np.mean(self._settling, axis=0)
                 self._baseline = (float(ft0), float(spring0))
+            return None
+        if max(now - sample.stamp_ns, now - self.ft.axial_stamp_ns) > FRESH_NS:
+            self._shift_since_ns = None  # a stale reading is the stale monitor's to judge
             return None
         ft0, spring0 = self._baseline
         shift = abs((ft - spring) - (ft0 - spring0))

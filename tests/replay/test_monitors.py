@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -170,11 +170,27 @@ def _crosscheck(loop: FakeLoop, **changes: float) -> tuple[FtMonitor, CrossCheck
     return ft_monitor, CrossCheckMonitor(ft_monitor, loop, rate_hz=100.0, **limits)  # type: ignore[arg-type]
 
 
-def _settle(monitor: CrossCheckMonitor) -> None:
+def _reads(ft_monitor: FtMonitor, loop: FakeLoop, force_n: float) -> None:
+    """The F/T reads ``force_n`` now, and the springs' newest sample is fresh."""
+    ft_monitor.axial_force_n = force_n
+    ft_monitor.axial_stamp_ns = time.monotonic_ns()
+    assert loop.latest is not None
+    loop.latest = replace(loop.latest, stamp_ns=time.monotonic_ns())
+
+
+def _settle(monitor: CrossCheckMonitor, loop: FakeLoop) -> None:
     """Past the settling window: the baseline is taken."""
     assert monitor.check() is None
     time.sleep(0.06)
+    _reads(monitor.ft, loop, monitor.ft.axial_force_n)
     assert monitor.check() is None
+
+
+def _held(monitor: CrossCheckMonitor, loop: FakeLoop) -> Trip | None:
+    """Check again after the hold, with both readings fresh."""
+    time.sleep(0.06)
+    _reads(monitor.ft, loop, monitor.ft.axial_force_n)
+    return monitor.check()
 
 
 def test_crosscheck_needs_a_lasting_disagreement() -> None:
@@ -195,52 +211,67 @@ def test_crosscheck_needs_a_lasting_disagreement() -> None:
 def test_crosscheck_sees_a_drifting_zero_long_before_the_absolute_tolerance() -> None:
     loop = FakeLoop(latest=_sample(0.0055))  # springs: 4.95 N
     ft_monitor, monitor = _crosscheck(loop)
-    ft_monitor.axial_force_n = 5.6  # a calibration offset of 0.65 N: the baseline keeps it
-    _settle(monitor)
-    ft_monitor.axial_force_n = 5.6 - 0.7  # the zero drifted 0.7 N: inside 0.75 N
+    _reads(ft_monitor, loop, 5.6)  # a calibration offset of 0.65 N: the baseline keeps it
+    _settle(monitor, loop)
+    _reads(ft_monitor, loop, 5.6 - 0.7)  # the zero drifted 0.7 N: inside 0.75 N
     assert monitor.check() is None
-    time.sleep(0.06)
-    assert monitor.check() is None
-    ft_monitor.axial_force_n = 5.6 - 0.9  # 0.9 N: far inside the absolute 3.5 N, but a shift
+    assert _held(monitor, loop) is None
+    _reads(ft_monitor, loop, 5.6 - 0.9)  # 0.9 N: far inside the absolute 3.5 N, but a shift
     assert monitor.check() is None  # not yet held
-    time.sleep(0.06)
-    trip = monitor.check()
+    trip = _held(monitor, loop)
     assert trip is not None
     assert trip.value == pytest.approx(0.9, abs=1e-9)
     assert trip.limit == pytest.approx(0.75, abs=1e-9)  # the springs did not move
     assert "moved apart" in trip.message
 
 
+def test_crosscheck_shift_leaves_a_frozen_reading_to_the_stale_monitor() -> None:
+    loop = FakeLoop(latest=_sample(0.0055))
+    ft_monitor, monitor = _crosscheck(loop)
+    _reads(ft_monitor, loop, 4.95)
+    _settle(monitor, loop)
+    # The distance sensor stops delivering while the F/T sees the force change by 2 N.
+    ft_monitor.axial_force_n = 6.95
+    ft_monitor.axial_stamp_ns = time.monotonic_ns()
+    assert monitor.check() is None
+    time.sleep(0.06)  # the springs' newest sample is now 60 ms old
+    ft_monitor.axial_stamp_ns = time.monotonic_ns()
+    assert monitor.check() is None
+    # Fresh again and still 2 N apart: now it is a shift.
+    _reads(ft_monitor, loop, 6.95)
+    assert monitor.check() is None
+    trip = _held(monitor, loop)
+    assert trip is not None
+    assert trip.value == pytest.approx(2.0, abs=1e-9)
+
+
 def test_crosscheck_shift_allows_a_real_change_of_force() -> None:
     loop = FakeLoop(latest=_sample(0.0055))  # 4.95 N
     ft_monitor, monitor = _crosscheck(loop)
-    ft_monitor.axial_force_n = 4.95
-    _settle(monitor)
+    _reads(ft_monitor, loop, 4.95)
+    _settle(monitor, loop)
     # The patient breathes into the probe: 3 N more on both, the F/T's gain 10 % higher.
     loop.latest = _sample(0.0055 + 3.0 / 900.0)
-    ft_monitor.axial_force_n = 4.95 + 3.3
+    _reads(ft_monitor, loop, 4.95 + 3.3)
     assert monitor.check() is None
-    time.sleep(0.06)
-    assert monitor.check() is None  # 0.3 N shift against 0.75 + 0.3 x 3 N
+    assert _held(monitor, loop) is None  # 0.3 N shift against 0.75 + 0.3 x 3 N
 
 
 def test_crosscheck_shift_judges_each_contact_against_itself() -> None:
     loop = FakeLoop(latest=_sample(0.0055))
     ft_monitor, monitor = _crosscheck(loop)
-    ft_monitor.axial_force_n = 4.95
-    _settle(monitor)
+    _reads(ft_monitor, loop, 4.95)
+    _settle(monitor, loop)
     loop.latest = _sample(0.0)  # contact ends: the baseline goes
-    ft_monitor.axial_force_n = 0.0
+    _reads(ft_monitor, loop, 0.0)
     assert monitor.check() is None
     loop.latest = _sample(0.0055)  # a new contact, the F/T now 1.5 N above the springs
-    ft_monitor.axial_force_n = 6.45
-    _settle(monitor)
-    time.sleep(0.06)
-    assert monitor.check() is None  # its own baseline: no shift
-    ft_monitor.axial_force_n = 4.95  # back to the old difference: a 1.5 N shift
+    _reads(ft_monitor, loop, 6.45)
+    _settle(monitor, loop)
+    assert _held(monitor, loop) is None  # its own baseline: no shift
+    _reads(ft_monitor, loop, 4.95)  # back to the old difference: a 1.5 N shift
     assert monitor.check() is None
-    time.sleep(0.06)
-    trip = monitor.check()
+    trip = _held(monitor, loop)
     assert trip is not None
     assert trip.value == pytest.approx(1.5, abs=1e-9)
 
