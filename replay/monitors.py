@@ -192,6 +192,27 @@ class FtMonitor:
         return trip
 
 
+class _Hold:
+    """How long a condition has held without a break (a monitor trips only on a lasting one)."""
+
+    def __init__(self, hold_s: float) -> None:
+        self.hold_s = hold_s
+        self._since_ns: int | None = None
+
+    def lasted(self, exceeded: bool, now_ns: int) -> bool:
+        """Whether ``exceeded`` has been true at every check for ``hold_s`` up to ``now_ns``."""
+        if not exceeded:
+            self._since_ns = None
+            return False
+        if self._since_ns is None:
+            self._since_ns = now_ns
+        return (now_ns - self._since_ns) / 1e9 >= self.hold_s
+
+    def reset(self) -> None:
+        """Forget the condition (it cannot be judged now)."""
+        self._since_ns = None
+
+
 FRESH_NS = 50_000_000
 """The shift check compares only readings younger than this (both sensors stream at 500 Hz or
 more): a frozen one would move apart from the other by the contact's own changes, and a
@@ -235,11 +256,10 @@ class CrossCheckMonitor:
         self.fraction = fraction
         self.hold_s = hold_s
         self.shift_n = shift_n
-        self.shift_hold_s = shift_hold_s
         self.settle_s = settle_s
         self.rate_hz = rate_hz
-        self._since_ns: int | None = None
-        self._shift_since_ns: int | None = None
+        self._held = _Hold(hold_s)
+        self._shift_held = _Hold(shift_hold_s)
         self._settling: list[tuple[float, float]] = []
         self._settle_start_ns: int | None = None
         self._baseline: tuple[float, float] | None = None
@@ -259,12 +279,7 @@ class CrossCheckMonitor:
     def _absolute(self, ft: float, spring: float, now: int) -> Trip | None:
         difference = abs(ft - spring)
         limit = self.tolerance_n + self.fraction * max(abs(ft), spring)
-        if difference <= limit:
-            self._since_ns = None
-            return None
-        if self._since_ns is None:
-            self._since_ns = now
-        if (now - self._since_ns) / 1e9 < self.hold_s:
+        if not self._held.lasted(difference > limit, now):
             return None
         return Trip(
             monitor=self.name,
@@ -292,7 +307,7 @@ class CrossCheckMonitor:
             self._settling.clear()
             self._settle_start_ns = None
             self._baseline = None
-            self._shift_since_ns = None
+            self._shift_held.reset()
             return None
         if self._baseline is None:
             if self._settle_start_ns is None:
@@ -303,18 +318,13 @@ class CrossCheckMonitor:
                 self._baseline = (float(ft0), float(spring0))
             return None
         if max(now - sample.stamp_ns, now - self.ft.axial_stamp_ns) > FRESH_NS:
-            self._shift_since_ns = None  # a stale reading is the stale monitor's to judge
+            self._shift_held.reset()  # a stale reading is the stale monitor's to judge
             return None
         ft0, spring0 = self._baseline
         shift = abs((ft - spring) - (ft0 - spring0))
         self._max_shift_n = max(self._max_shift_n, shift)
         limit = self.shift_n + self.fraction * min(abs(ft - ft0), abs(spring - spring0))
-        if shift <= limit:
-            self._shift_since_ns = None
-            return None
-        if self._shift_since_ns is None:
-            self._shift_since_ns = now
-        if (now - self._shift_since_ns) / 1e9 < self.shift_hold_s:
+        if not self._shift_held.lasted(shift > limit, now):
             return None
         return Trip(
             monitor=self.name,
