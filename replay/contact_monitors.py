@@ -22,29 +22,13 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from replay.force_loop import LoopMode
+from replay.held import Held
 from replay.safety import Trip
 
 if TYPE_CHECKING:
     from replay.config import MonitorConfig
     from replay.force_loop import SpringForceLoop
     from replay.robot_stream import RobotStream
-
-
-class _Held:
-    """How long a condition has held (reset when it stops holding)."""
-
-    def __init__(self, hold_s: float) -> None:
-        self.hold_s = hold_s
-        self._since_ns: int | None = None
-
-    def update(self, holds: bool, now_ns: int) -> bool:
-        """Whether the condition has now held for at least ``hold_s``."""
-        if not holds:
-            self._since_ns = None
-            return False
-        if self._since_ns is None:
-            self._since_ns = now_ns
-        return (now_ns - self._since_ns) / 1e9 >= self.hold_s
 
 
 class ContactMonitor:
@@ -56,8 +40,8 @@ class ContactMonitor:
         self.loop = loop
         self.excess_n = config.setpoint_excess_n
         self.rate_hz = rate_hz
-        self._over = _Held(config.setpoint_excess_s)
-        self._lost = _Held(config.contact_lost_s)
+        self._over = Held(config.setpoint_excess_s)
+        self._lost = Held(config.contact_lost_s)
         self._touched = False
         """In contact since this regulation began (a lost contact is one that was made)."""
 
@@ -115,7 +99,7 @@ class ArmMotionMonitor:
         self.stream = stream
         self.still_m_s = config.arm_still_m_s
         self.rate_hz = rate_hz
-        self._moving = _Held(config.arm_still_s)
+        self._moving = Held(config.arm_still_s)
 
     def check(self) -> Trip | None:
         """Compare the arm's newest speed along the tool axis with the bound.

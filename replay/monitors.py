@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from replay.force_loop import LoopMode
+from replay.held import Held
 from replay.safety import Trip
 from rig.errors import DeviceError
 from rig.mightyzap.protocol import ErrorBit
@@ -192,27 +193,6 @@ class FtMonitor:
         return trip
 
 
-class _Hold:
-    """How long a condition has held without a break (a monitor trips only on a lasting one)."""
-
-    def __init__(self, hold_s: float) -> None:
-        self.hold_s = hold_s
-        self._since_ns: int | None = None
-
-    def lasted(self, exceeded: bool, now_ns: int) -> bool:
-        """Whether ``exceeded`` has been true at every check for ``hold_s`` up to ``now_ns``."""
-        if not exceeded:
-            self._since_ns = None
-            return False
-        if self._since_ns is None:
-            self._since_ns = now_ns
-        return (now_ns - self._since_ns) / 1e9 >= self.hold_s
-
-    def reset(self) -> None:
-        """Forget the condition (it cannot be judged now)."""
-        self._since_ns = None
-
-
 FRESH_NS = 50_000_000
 """The shift check compares only readings younger than this (both sensors stream at 500 Hz or
 more): a frozen one would move apart from the other by the contact's own changes, and a
@@ -258,8 +238,8 @@ class CrossCheckMonitor:
         self.shift_n = shift_n
         self.settle_s = settle_s
         self.rate_hz = rate_hz
-        self._held = _Hold(hold_s)
-        self._shift_held = _Hold(shift_hold_s)
+        self._held = Held(hold_s)
+        self._shift_held = Held(shift_hold_s)
         self._settling: list[tuple[float, float]] = []
         self._settle_start_ns: int | None = None
         self._baseline: tuple[float, float] | None = None
@@ -279,7 +259,7 @@ class CrossCheckMonitor:
     def _absolute(self, ft: float, spring: float, now: int) -> Trip | None:
         difference = abs(ft - spring)
         limit = self.tolerance_n + self.fraction * max(abs(ft), spring)
-        if not self._held.lasted(difference > limit, now):
+        if not self._held.update(difference > limit, now):
             return None
         return Trip(
             monitor=self.name,
@@ -324,7 +304,7 @@ class CrossCheckMonitor:
         shift = abs((ft - spring) - (ft0 - spring0))
         self._max_shift_n = max(self._max_shift_n, shift)
         limit = self.shift_n + self.fraction * min(abs(ft - ft0), abs(spring - spring0))
-        if not self._shift_held.lasted(shift > limit, now):
+        if not self._shift_held.update(shift > limit, now):
             return None
         return Trip(
             monitor=self.name,
