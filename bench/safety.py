@@ -25,6 +25,7 @@ import numpy as np
 from rich.table import Table
 
 from bench.force import exam_session
+from bench.gc_pauses import GcPauses
 from bench.safety_faults import (
     CEILING_N,
     FAULTS,
@@ -249,12 +250,18 @@ def run_safety(
             rig, stale = _bench_rig(handle.config, side)
             console.print(f"stale bound {stale * 1000:.0f} ms (0.4 s scaled by the machine's load)")
             recover(side, rig)
-            with progress_bar("fault runs", total=repeats * len(chosen)) as bar:
+            with (
+                progress_bar("fault runs", total=repeats * len(chosen)) as bar,
+                GcPauses() as pauses,
+            ):
                 for repeat in range(repeats):
                     for fault in chosen:
+                        pauses.reset()
                         run, window, marks = _one_run(
                             side, rig, folder, fault, repeat=repeat, rng=rng
                         )
+                        if window is None:  # it failed: was a collection the stall?
+                            run = replace(run, note=f"{run.note} ({pauses.describe()})")
                         runs.append(run)
                         console.print(_line(run), highlight=False)
                         if window is not None and (
