@@ -248,7 +248,7 @@ def run_safety(
             side = handle.virtual.side
             folder = exam_session(Path(tmp) / "S-bench", side, sim_toml)
             rig, stale = _bench_rig(handle.config, side)
-            console.print(f"stale bound {stale * 1000:.0f} ms (0.4 s scaled by the machine's load)")
+            console.print(f"stale bound {stale * 1000:.0f} ms (0.5 s scaled by the machine's load)")
             recover(side, rig)
             with (
                 progress_bar("fault runs", total=repeats * len(chosen)) as bar,

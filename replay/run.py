@@ -46,10 +46,13 @@ if TYPE_CHECKING:
 _log = logging.getLogger(__name__)
 
 
-VIRTUAL_RIG_STALE_S = 0.4
+VIRTUAL_RIG_STALE_S = 0.5
 """Stale bound on the virtual rig (the real rig's default is 100 ms): the simulator shares the
 machine's cores with the replay and, on a busy 2-core machine, stalls its device servers for up
-to ~0.3 s (257-290 ms seen during a full test run); injected dropouts (tests) last 0.8 s."""
+to ~0.3 s (257-290 ms seen during a full test run); a clean-clone CI run on a quiet machine saw
+one of 444 ms in its long-lived test process (the safety benchmark, 463-802 ms once every 31
+runs: suspected full garbage collections of a growing heap, not yet confirmed). Injected
+dropouts (tests) last 0.8 s."""
 
 
 VIRTUAL_RIG_SERVO_TIMEOUT_S = 0.25
